@@ -1,0 +1,42 @@
+"""holo2d: all-in-focus 2D images from 3D holoscopic (plenoptic 2.0) images.
+
+The data flow follows thesis Fig. 4.1::
+
+    read -> Camera (grid) -> preprocess -> light_field (4D view)
+         -> method (patch sizes, integral projection, blending) -> condition
+
+Quick start
+-----------
+>>> import holo2d                                      # doctest: +SKIP
+>>> raw = holo2d.read("raw.png")                       # doctest: +SKIP
+>>> img = holo2d.extract(raw, holo2d.Camera(pitch_x=75, inverted=True))  # doctest: +SKIP
+"""
+from holo2d.api import extract, prepare, read, render
+from holo2d.camera import Camera, LightField, light_field
+from holo2d.errors import InputError
+from holo2d.io import read_image, read_sequence, write_image
+
+__version__ = "0.1.0"
+
+__all__ = ["Camera", "LightField", "light_field", "read", "read_image", "read_sequence",
+           "write_image", "prepare", "render", "extract", "InputError", "dapbe",
+           "calibrate", "methods"]
+
+
+def __getattr__(name):  # lazy: heavy or optional parts load on first use
+    if name == "dapbe":
+        from holo2d.dapbe import dapbe
+        return dapbe
+    if name == "calibrate":
+        from holo2d.calibrate import calibrate
+        return calibrate
+    if name == "methods":
+        import holo2d.methods as methods
+        return methods
+    if name == "synth":
+        import holo2d.synth as synth
+        return synth
+    if name == "metrics":
+        import holo2d.metrics as metrics
+        return metrics
+    raise AttributeError(f"module 'holo2d' has no attribute {name!r}")

@@ -1,0 +1,251 @@
+"""Reading and writing images and frame sequences (SPEC §1).
+
+In memory an image is ``float32`` in [0, 1], shaped ``(H, W)`` or ``(H, W, 3)``
+(alpha is dropped).  Files: PNG (8/16 bit, via imagecodecs), TIFF (8/16 bit and
+float, via tifffile), BMP and JPEG (via Pillow).  Writing is atomic: the image
+goes to a temporary file in the target folder which is then renamed, so a
+failed or interrupted write never leaves a partial file, and an input is never
+overwritten.
+"""
+from __future__ import annotations
+
+import glob
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from holo2d.errors import InputError
+
+READ_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
+WRITE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp")
+
+__all__ = ["read_image", "write_image", "read_sequence", "sequence_paths",
+           "atomic_write", "check_output_path", "to_float"]
+
+
+def to_float(array) -> np.ndarray:
+    """Convert an integer or float image to ``float32`` in [0, 1], alpha dropped.
+
+    Integers are divided by their type's maximum (255 for 8-bit, 65535 for
+    16-bit).  Floats are kept as they are (clipped to [0, 1]); NaN or infinite
+    values are refused.
+    """
+    a = np.asarray(array)
+    if a.ndim == 3 and a.shape[2] in (2, 4):  # gray+alpha, RGBA
+        a = a[..., :-1]
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[..., 0]
+    if a.ndim not in (2, 3) or (a.ndim == 3 and a.shape[2] != 3):
+        raise InputError(f"image of shape {a.shape} is neither gray (H, W) nor RGB (H, W, 3)")
+    if a.size == 0 or min(a.shape[:2]) == 0:
+        raise InputError(f"image is empty ({a.shape[1] if a.ndim > 1 else 0}x{a.shape[0]} px)")
+    if a.dtype == bool:
+        return a.astype(np.float32)
+    if np.issubdtype(a.dtype, np.integer):
+        return (a.astype(np.float32) / np.float32(np.iinfo(a.dtype).max))
+    a = a.astype(np.float32, copy=False)
+    if not np.isfinite(a).all():
+        raise InputError("image contains NaN or infinite values; replace them before extraction")
+    return np.clip(a, 0.0, 1.0)
+
+
+def _decode(path: Path) -> np.ndarray:
+    suffix = path.suffix.lower()
+    if suffix == ".png":
+        import imagecodecs
+        data = path.read_bytes()
+        if data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR":
+            w = int.from_bytes(data[16:20], "big")
+            h = int.from_bytes(data[20:24], "big")
+            if w == 0 or h == 0:
+                raise InputError(f"cannot use '{path}': image is empty ({w}x{h} px)")
+        return imagecodecs.png_decode(data)
+    if suffix in (".tif", ".tiff"):
+        import tifffile
+        return tifffile.imread(path)
+    from PIL import Image
+    with Image.open(path) as im:
+        im.load()
+        if im.mode in ("P", "CMYK", "YCbCr", "LA", "PA", "1"):
+            im = im.convert("RGBA" if "A" in im.mode or im.mode == "P" else "RGB")
+        return np.asarray(im)
+
+
+def read_image(path) -> np.ndarray:
+    """Read an image file into ``float32`` [0, 1], gray ``(H, W)`` or RGB ``(H, W, 3)``.
+
+    Parameters
+    ----------
+    path : str or Path
+        A PNG, TIFF, BMP or JPEG file, 8 or 16 bit, gray, RGB or RGBA.
+
+    Returns
+    -------
+    image : (H, W[, 3]) float32 array
+        Values in [0, 1]; 16-bit files keep their full precision.
+
+    Raises
+    ------
+    InputError
+        When the file is missing, not an image, truncated or empty.
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, os
+    >>> p = os.path.join(tempfile.mkdtemp(), "a.png")
+    >>> write_image(p, np.full((4, 6), 0.5, np.float32), bits=16)
+    >>> read_image(p).shape
+    (4, 6)
+    """
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"cannot read '{path}': file not found; check the path")
+    if path.is_dir():
+        raise InputError(f"cannot read '{path}': it is a folder, not an image file")
+    if path.suffix.lower() not in READ_SUFFIXES:
+        raise InputError(f"cannot read '{path}': unsupported file type '{path.suffix}'; "
+                         f"use one of {', '.join(READ_SUFFIXES)}")
+    if path.stat().st_size == 0:
+        raise InputError(f"cannot read '{path}': the file is empty")
+    try:
+        raw = _decode(path)
+    except InputError:
+        raise
+    except Exception as exc:  # decoders raise many types for corrupt data
+        raise InputError(f"cannot read '{path}': not a valid or complete "
+                         f"{path.suffix.lstrip('.').upper()} image; "
+                         "re-export or re-download the file") from None
+    try:
+        return to_float(raw)
+    except InputError as exc:
+        raise InputError(f"cannot use '{path}': {exc}") from None
+
+
+def check_output_path(out, inputs=()) -> Path:
+    """Validate an output path before any work is done.
+
+    Refuses an unknown suffix, a folder that does not exist, and a path that
+    is one of the ``inputs`` (holo2d never overwrites its input).
+    """
+    out = Path(out)
+    if out.suffix.lower() not in WRITE_SUFFIXES:
+        raise InputError(f"cannot write '{out}': unsupported output type '{out.suffix}'; "
+                         f"use one of {', '.join(WRITE_SUFFIXES)}")
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError(f"cannot write '{out}': folder '{parent}' does not exist; create it first")
+    for inp in inputs:
+        if inp is not None and Path(inp).exists() and out.exists() and os.path.samefile(out, inp):
+            raise InputError(f"cannot write '{out}': it is the input file; choose another output path")
+        if inp is not None and Path(inp).resolve() == out.resolve():
+            raise InputError(f"cannot write '{out}': it is the input file; choose another output path")
+    return out
+
+
+def atomic_write(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part",
+                               dir=path.parent if str(path.parent) else ".")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def _quantise(image: np.ndarray, bits: int) -> np.ndarray:
+    a = np.asarray(image)
+    if np.issubdtype(a.dtype, np.integer):
+        if bits == 8 and a.dtype == np.uint8 or bits == 16 and a.dtype == np.uint16:
+            return a
+        a = to_float(a)
+    a = np.asarray(a, dtype=np.float64)
+    if not np.isfinite(a).all():
+        raise InputError("cannot write an image with NaN or infinite values")
+    top = 255 if bits == 8 else 65535
+    return np.round(np.clip(a, 0.0, 1.0) * top).astype(np.uint8 if bits == 8 else np.uint16)
+
+
+def encode_image(image, suffix: str, bits: int = 8) -> bytes:
+    """Encode an image (float [0, 1] or uint8/uint16) as PNG, TIFF or BMP bytes."""
+    suffix = suffix.lower()
+    if bits not in (8, 16):
+        raise InputError(f"bit depth {bits} is not supported; use 8 or 16")
+    if suffix == ".bmp" and bits != 8:
+        raise InputError("BMP holds 8 bits per channel only; use PNG or TIFF for 16 bits")
+    q = _quantise(image, bits)
+    if suffix == ".png":
+        import imagecodecs
+        return imagecodecs.png_encode(q, level=6)
+    if suffix in (".tif", ".tiff"):
+        import io as _io
+        import tifffile
+        buf = _io.BytesIO()
+        tifffile.imwrite(buf, q, photometric="rgb" if q.ndim == 3 else "minisblack")
+        return buf.getvalue()
+    if suffix == ".bmp":
+        import io as _io
+        from PIL import Image
+        buf = _io.BytesIO()
+        Image.fromarray(q).save(buf, format="BMP")
+        return buf.getvalue()
+    raise InputError(f"unsupported output type '{suffix}'; use one of {', '.join(WRITE_SUFFIXES)}")
+
+
+def write_image(path, image, bits: int = 8, *, inputs=()) -> None:
+    """Write ``image`` to ``path`` (PNG/TIFF in 8 or 16 bits, BMP in 8), atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file; its suffix picks the format.  Its folder must exist.
+    image : (H, W[, 3]) array
+        Float in [0, 1] (clipped) or uint8/uint16.
+    bits : {8, 16}
+        Bits per channel in the file.
+    inputs : sequence of paths
+        Files that must not be overwritten (the command's inputs).
+    """
+    path = check_output_path(path, inputs)
+    atomic_write(path, encode_image(image, path.suffix, bits))
+
+
+def sequence_paths(source) -> list[Path]:
+    """The sorted frame files of a sequence given as a folder or a glob pattern."""
+    source = str(source)
+    if os.path.isdir(source):
+        paths = [p for p in sorted(Path(source).iterdir())
+                 if p.suffix.lower() in READ_SUFFIXES and not p.name.startswith(".")]
+    else:
+        paths = [Path(p) for p in sorted(glob.glob(source))]
+    if not paths:
+        raise InputError(f"no image frames found in '{source}'; give a folder of frames "
+                         "or a glob such as 'frames/*.png'")
+    return paths
+
+
+def read_sequence(source) -> Iterator[np.ndarray]:
+    """Iterate over the frames of an image sequence, one in memory at a time.
+
+    Parameters
+    ----------
+    source : str or Path
+        A folder (its image files in name order) or a glob pattern.
+
+    Yields
+    ------
+    frame : (H, W[, 3]) float32 array
+    """
+    for p in sequence_paths(source):
+        yield read_image(p)

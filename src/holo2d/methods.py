@@ -1,0 +1,74 @@
+"""The method registry: name -> a short composition of the shared stages.
+
+A method is called as ``func(lf, pov=(x, y), out_height=h, **params)`` and
+returns the 2D image; a method registered with ``has_patch_map=True`` also
+accepts ``return_intermediates=True`` and then returns an object with
+``.image`` and ``.patch_map`` (its depth output).  Each later method module
+adds itself with :func:`register`; the command line and :func:`holo2d.extract`
+find it here without being touched.
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Callable
+
+from holo2d.errors import InputError
+
+__all__ = ["Method", "register", "get", "names", "REGISTRY"]
+
+
+@dataclass(frozen=True)
+class Method:
+    """A registered extraction method (SPEC §5)."""
+
+    name: str
+    func: Callable
+    takes_patch: bool = False
+    has_patch_map: bool = False
+    description: str = ""
+
+
+REGISTRY: dict[str, Method] = {}
+
+#: modules that register methods when imported (in SPEC §5 order)
+_METHOD_MODULES = ("holo2d.render.texture", "holo2d.dapbe", "holo2d.render.depth")
+_loaded = False
+
+
+def register(name: str, *, takes_patch: bool = False, has_patch_map: bool = False,
+             description: str = ""):
+    """Decorator: register ``func`` as extraction method ``name``."""
+    def deco(func):
+        REGISTRY[name] = Method(name, func, takes_patch, has_patch_map,
+                                description or (func.__doc__ or "").strip().splitlines()[0])
+        return func
+    return deco
+
+
+def _load():
+    global _loaded
+    if _loaded:
+        return
+    for mod in _METHOD_MODULES:
+        try:
+            importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:
+                raise
+    _loaded = True
+
+
+def names() -> list[str]:
+    """Names of the registered methods."""
+    _load()
+    return list(REGISTRY)
+
+
+def get(name: str) -> Method:
+    """The method registered as ``name``; InputError if there is none."""
+    _load()
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise InputError(f"unknown method '{name}'; choose one of {', '.join(REGISTRY)}") from None

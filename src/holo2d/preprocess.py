@@ -1,0 +1,76 @@
+"""Pre-processing of thesis §4.2.1: crop window (Eq. 7) and 180° rotation (Eq. 8)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from holo2d.camera import Camera
+from holo2d.errors import InputError
+
+__all__ = ["crop", "rotate180", "preprocess", "complete_window"]
+
+
+def crop(image: np.ndarray, window) -> np.ndarray:
+    """Keep the samples inside the crop window (thesis Eq. 7).
+
+    ``I_crop(x, y) = {I(x, y) : d_x^L <= x <= M' - 1 - d_x^R, d_y^U <= y <= N' - 1 - d_y^D}``
+
+    Parameters
+    ----------
+    image : (N', M'[, C]) array
+    window : (up, down, left, right) ints
+        Samples removed from each side.
+
+    Returns
+    -------
+    (N' - up - down, M' - left - right[, C]) array (a view).
+    """
+    up, down, left, right = (int(v) for v in window)
+    h, w = image.shape[:2]
+    if min(up, down, left, right) < 0:
+        raise InputError(f"crop values must be >= 0, got {tuple(window)}")
+    if up + down >= h or left + right >= w:
+        raise InputError(f"crop window (up {up}, down {down}, left {left}, right {right}) "
+                         f"is larger than the {w}x{h} image; reduce --crop")
+    return image[up:h - down, left:w - right]
+
+
+def rotate180(image: np.ndarray) -> np.ndarray:
+    """Rotate the image by 180° (thesis Eq. 8): ``I_rot(x, y) = I_crop(M-1-x, N-1-y)``."""
+    return image[::-1, ::-1]
+
+
+def preprocess(image: np.ndarray, camera: Camera) -> np.ndarray:
+    """Apply the camera's crop window (Eq. 7) and then its 180° rotation (Eq. 8)."""
+    out = crop(image, camera.crop)
+    if camera.rotate180:
+        out = rotate180(out)
+    return out
+
+
+def complete_window(camera: Camera, shape) -> Camera:
+    """The camera cropped to its complete micro-images (the automatic window).
+
+    When the user gives no crop window, the thesis's pre-processing still
+    wants "only complete micro-images" (§4.2.1.1).  This returns a camera
+    whose ``crop`` cuts the raw image of ``shape`` to the cells of the
+    complete micro-images (rounded outward to whole pixels, clipped to the
+    image) and whose offset is moved accordingly.  Only defined for cameras
+    without ``rotate180`` or with a zero crop.
+    """
+    h, w = int(shape[0]), int(shape[1])
+    up, down, left, right = camera.crop
+    inner = (h - up - down, w - left - right)
+    c = camera.centres(inner)
+    x0 = max(0, math.floor(c[..., 0].min() - camera.pitch_x / 2 + 1e-6))
+    y0 = max(0, math.floor(c[..., 1].min() - camera.pitch_y / 2 + 1e-6))
+    x1 = min(inner[1], math.ceil(c[..., 0].max() + camera.pitch_x / 2 - 1e-6))
+    y1 = min(inner[0], math.ceil(c[..., 1].max() + camera.pitch_y / 2 - 1e-6))
+    if camera.rotate180:
+        # the offset refers to the rotated image: window sides swap
+        new_crop = (up + inner[0] - y1, down + y0, left + inner[1] - x1, right + x0)
+    else:
+        new_crop = (up + y0, down + inner[0] - y1, left + x0, right + inner[1] - x1)
+    return camera.replace(crop=new_crop, offset_x=camera.offset_x - x0,
+                          offset_y=camera.offset_y - y0)
