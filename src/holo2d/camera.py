@@ -16,7 +16,7 @@ i.e. after the crop window (thesis Eq. 7) and the optional 180° rotation
 (Eq. 8) have been applied, as the thesis does from §4.2.1.2 on.
 
 The 4D view ``lf[l, k, v, u]`` holds the ``n_y x n_x`` samples of every
-*complete* micro-image (``n = round(pitch)`` per axis), at unit spacing on the
+*complete* micro-image (``n = floor(pitch)`` per axis), at unit spacing on the
 sensor and centred on ``c_kl``: sample ``(u, v)`` sits at
 ``c_kl + (u - (n_x - 1) / 2, v - (n_y - 1) / 2)``.  Where the grid is aligned
 with the pixels (integer pitch, no rotation, square grid, ``offset - n/2``
@@ -43,7 +43,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Camera", "LightField", "light_field"]
+__all__ = ["Camera", "LightField", "light_field", "cell_bounds"]
 
 GRIDS = ("square", "hex")
 
@@ -152,8 +152,13 @@ class Camera:
 
     @property
     def samples(self) -> tuple[int, int]:
-        """``(n_y, n_x)``: samples per micro-image in the 4D view."""
-        return max(1, int(round(self.pitch_y))), max(1, int(round(self.pitch_x)))
+        """``(n_y, n_x)``: samples per micro-image in the 4D view.
+
+        ``n = floor(pitch)`` (plus a 1e-6 tolerance), so the sample box of a
+        micro-image never leaves its pitch cell on a fractional grid.
+        """
+        return (max(1, int(math.floor(self.pitch_y + 1e-6))),
+                max(1, int(math.floor(self.pitch_x + 1e-6))))
 
     def replace(self, **changes) -> "Camera":
         """A copy with some fields changed (the camera itself is immutable)."""
@@ -311,12 +316,21 @@ class LightField:
     camera : Camera
     shape : tuple
         ``(H, W)`` of the pre-processed image: the X plane's resolution.
+    image : (H, W[, C]) float32 array
+        The pre-processed image itself (``data`` is a view of it when the
+        grid is aligned).  Kernels that sample at arbitrary positions read it
+        directly, so a fractional grid is interpolated once, not twice.
+    bounds : (4, L, K) intp array
+        ``x_lo, x_hi, y_lo, y_hi``: the pixel indices whose centres lie inside
+        each micro-image's pitch cell; sampling never reads outside them.
     """
 
     data: np.ndarray
     centres: np.ndarray
     camera: Camera
     shape: tuple
+    image: np.ndarray = None
+    bounds: np.ndarray = None
 
     @property
     def grid_shape(self) -> tuple[int, int]:
@@ -350,6 +364,21 @@ class LightField:
         ny, nx = self.samples
         return np.arange(nx) - (nx - 1) / 2, np.arange(ny) - (ny - 1) / 2
 
+    def sample(self, du, dv) -> np.ndarray:
+        """Bilinear samples at ``c_kl + (du, dv)`` in every micro-image.
+
+        ``du`` (length U) and ``dv`` (length V) are sensor offsets from the
+        centre; the result is ``(L, K, V, U[, C])``.  One interpolation from
+        the pre-processed image, inside each micro-image's cell only.
+        """
+        du = np.asarray(du, np.float64)
+        dv = np.asarray(dv, np.float64)
+        xs = self.centres[:, :, 0, None, None] + du[None, None, None, :]
+        ys = self.centres[:, :, 1, None, None] + dv[None, None, :, None]
+        xs, ys = np.broadcast_arrays(xs, ys)
+        b = self.bounds[:, :, :, None, None]
+        return _bilinear_gather(self.image, xs, ys, (b[0], b[2]), (b[1], b[3]))
+
     def micro_images(self):
         """Iterate over ``(k, l, centre, micro_image)`` of the complete micro-images."""
         L, K = self.grid_shape
@@ -358,8 +387,30 @@ class LightField:
                 yield k, l, self.centres[l, k], self.data[l, k]
 
 
-def _bilinear_gather(image: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """Bilinear samples of ``image`` at continuous positions (pixel centres at +0.5)."""
+def cell_bounds(centres: np.ndarray, camera: Camera, shape) -> np.ndarray:
+    """Pixel-index bounds ``(x_lo, x_hi, y_lo, y_hi)`` of each micro-image's pitch cell.
+
+    A pixel belongs to micro-image k when its centre lies in
+    ``[c_k - pitch/2, c_k + pitch/2)`` along each axis.
+    """
+    h, w = int(shape[0]), int(shape[1])
+    cx, cy = centres[..., 0], centres[..., 1]
+    hx, hy = camera.pitch_x / 2, camera.pitch_y / 2
+    return np.stack([np.clip(np.ceil(cx - hx - 0.5), 0, w - 1),
+                     np.clip(np.ceil(cx + hx - 0.5) - 1, 0, w - 1),
+                     np.clip(np.ceil(cy - hy - 0.5), 0, h - 1),
+                     np.clip(np.ceil(cy + hy - 0.5) - 1, 0, h - 1)]).astype(np.intp)
+
+
+def _bilinear_gather(image: np.ndarray, xs: np.ndarray, ys: np.ndarray,
+                     lo: tuple, hi: tuple) -> np.ndarray:
+    """Bilinear samples of ``image`` at continuous positions (pixel centres at +0.5).
+
+    ``lo``/``hi`` are per-sample bounds (broadcast with ``xs``/``ys``) on the
+    pixel indices that may be used: the pixels whose centres lie in the
+    micro-image's own cell, so that a sample near a cell border never mixes
+    in the neighbouring micro-image (it is extrapolated as a constant there).
+    """
     h, w = image.shape[:2]
     fx = xs - 0.5
     fy = ys - 0.5
@@ -367,10 +418,12 @@ def _bilinear_gather(image: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.nd
     y0 = np.floor(fy).astype(np.intp)
     ax = (fx - x0).astype(np.float32)
     ay = (fy - y0).astype(np.float32)
-    x0c = np.clip(x0, 0, w - 1)
-    x1c = np.clip(x0 + 1, 0, w - 1)
-    y0c = np.clip(y0, 0, h - 1)
-    y1c = np.clip(y0 + 1, 0, h - 1)
+    xlo, ylo = lo
+    xhi, yhi = hi
+    x0c = np.clip(x0, xlo, xhi)
+    x1c = np.clip(x0 + 1, xlo, xhi)
+    y0c = np.clip(y0, ylo, yhi)
+    y1c = np.clip(y0 + 1, ylo, yhi)
     if image.ndim == 3:
         ax = ax[..., None]
         ay = ay[..., None]
@@ -403,20 +456,20 @@ def light_field(image: np.ndarray, camera: Camera) -> LightField:
     ((2, 2, 3, 3), 18.0)
     """
     image = np.asarray(image)
+    if image.dtype != np.float32:
+        image = image.astype(np.float32)
     h, w = image.shape[:2]
     k0, l0, K, L = camera.complete_range((h, w))
     centres = camera.centres((h, w))
+    bounds = cell_bounds(centres, camera, (h, w))
     ny, nx = camera.samples
+    lf = LightField(data=np.empty((L, K, 0, 0)), centres=centres, camera=camera,
+                    shape=(h, w), image=image, bounds=bounds)
     if camera.is_aligned():
         x0 = int(round(centres[0, 0, 0] - nx / 2))
         y0 = int(round(centres[0, 0, 1] - ny / 2))
         block = image[y0:y0 + L * ny, x0:x0 + K * nx]
         data = block.reshape((L, ny, K, nx) + image.shape[2:]).swapaxes(1, 2)
     else:
-        du = np.arange(nx) - (nx - 1) / 2
-        dv = np.arange(ny) - (ny - 1) / 2
-        xs = centres[:, :, 0, None, None] + du[None, None, None, :]
-        ys = centres[:, :, 1, None, None] + dv[None, None, :, None]
-        xs, ys = np.broadcast_arrays(xs, ys)
-        data = _bilinear_gather(image.astype(np.float32, copy=False), xs, ys)
-    return LightField(data=data, centres=centres, camera=camera, shape=(h, w))
+        data = lf.sample(np.arange(nx) - (nx - 1) / 2, np.arange(ny) - (ny - 1) / 2)
+    return dataclasses.replace(lf, data=data)

@@ -96,13 +96,12 @@ def _patch_array(lf, patch_size) -> np.ndarray:
 
 
 @numba.njit(parallel=True, cache=True, fastmath=True)
-def _blend_kernel(data, centres, ps, xs, ys, grid_origin, grid_a, grid_inv,
-                  mu_x, mu_y, pov_x, pov_y, sign, aperture, radius, out, wsum):
-    L, K, ny, nx, C = data.shape
+def _blend_kernel(image, centres, bounds, ps, xs, ys, grid_origin, grid_inv,
+                  mu_x, mu_y, half_x, half_y, pov_x, pov_y, sign, aperture, radius, out, wsum):
+    H, W, C = image.shape
+    L, K = ps.shape
     h = ys.shape[0]
     w = xs.shape[0]
-    cu = (nx - 1) / 2.0
-    cv = (ny - 1) / 2.0
     cut = _TRUNCATE * _TRUNCATE
     for i in numba.prange(h):
         Y = ys[i]
@@ -111,10 +110,8 @@ def _blend_kernel(data, centres, ps, xs, ys, grid_origin, grid_a, grid_inv,
             # approximate grid index of X: inverse of c = origin + A @ (k, l)
             dx = X - grid_origin[0]
             dy = Y - grid_origin[1]
-            kf = grid_inv[0, 0] * dx + grid_inv[0, 1] * dy
-            lf_ = grid_inv[1, 0] * dx + grid_inv[1, 1] * dy
-            k_c = int(math.floor(kf + 0.5))
-            l_c = int(math.floor(lf_ + 0.5))
+            k_c = int(math.floor(grid_inv[0, 0] * dx + grid_inv[0, 1] * dy + 0.5))
+            l_c = int(math.floor(grid_inv[1, 0] * dx + grid_inv[1, 1] * dy + 0.5))
             acc0 = 0.0
             acc1 = 0.0
             acc2 = 0.0
@@ -131,22 +128,30 @@ def _blend_kernel(data, centres, ps, xs, ys, grid_origin, grid_a, grid_inv,
                     r2 = (du * du + dv * dv) / (sig * sig)
                     if r2 > cut:
                         continue
-                    # sample position inside the micro-image (index units)
-                    u = cu + pov_x + du
-                    v = cv + pov_y + dv
-                    if u < 0.0 or v < 0.0 or u > nx - 1 or v > ny - 1:
+                    # sensor position; it must lie in micro-image (k, l)'s cell
+                    sx = pov_x + du
+                    sy = pov_y + dv
+                    if sx < -half_x or sx > half_x or sy < -half_y or sy > half_y:
                         continue
-                    u0 = min(int(u), nx - 2) if nx > 1 else 0
-                    v0 = min(int(v), ny - 2) if ny > 1 else 0
-                    a = u - u0
-                    b = v - v0
+                    fx = cx + sx - 0.5
+                    fy = cy + sy - 0.5
+                    x0 = int(math.floor(fx))
+                    y0 = int(math.floor(fy))
+                    a = fx - x0
+                    b = fy - y0
+                    xlo = bounds[0, l, k]
+                    xhi = bounds[1, l, k]
+                    ylo = bounds[2, l, k]
+                    yhi = bounds[3, l, k]
+                    x1 = min(max(x0 + 1, xlo), xhi)
+                    x0 = min(max(x0, xlo), xhi)
+                    y1 = min(max(y0 + 1, ylo), yhi)
+                    y0 = min(max(y0, ylo), yhi)
                     wgt = math.exp(-0.5 * r2)  # Eq. 26
-                    u1 = u0 + 1 if nx > 1 else 0
-                    v1 = v0 + 1 if ny > 1 else 0
                     # Eq. 23-25: bilinear inside micro-image (k, l) only
                     for c in range(C):
-                        sa = (1 - a) * data[l, k, v0, u0, c] + a * data[l, k, v0, u1, c]
-                        sb = (1 - a) * data[l, k, v1, u0, c] + a * data[l, k, v1, u1, c]
+                        sa = (1 - a) * image[y0, x0, c] + a * image[y0, x1, c]
+                        sb = (1 - a) * image[y1, x0, c] + a * image[y1, x1, c]
                         val = (1 - b) * sa + b * sb
                         if c == 0:
                             acc0 += wgt * val
@@ -226,19 +231,18 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
     shape = output_shape(lf, out_height)
     xs, ys = output_grid(lf, shape)
     origin, A, Ainv = _grid_affine(lf)
-    data = lf.data if lf.data.ndim == 5 else lf.data[..., None]
-    if data.dtype != np.float32:
-        data = data.astype(np.float32)
+    image = lf.image if lf.image.ndim == 3 else lf.image[..., None]
     mu_x, mu_y = lf.camera.mu
     ox, oy = patch_centre_offset(lf, pov)
     sign = -1.0 if lf.camera.inverted else 1.0
     radius = int(math.ceil(_TRUNCATE * aperture)) + 1
-    C = data.shape[-1]
+    C = image.shape[-1]
     out = np.zeros(shape + (C,), np.float32)
     wsum = np.zeros(shape, np.float32)
-    _blend_kernel(data, np.ascontiguousarray(lf.centres), ps, xs, ys, origin, A, Ainv,
-                  float(mu_x), float(mu_y), float(ox), float(oy), sign, aperture, radius,
-                  out, wsum)
+    _blend_kernel(image, np.ascontiguousarray(lf.centres), np.ascontiguousarray(lf.bounds), ps,
+                  xs, ys, origin, Ainv, float(mu_x), float(mu_y),
+                  lf.camera.pitch_x / 2, lf.camera.pitch_y / 2, float(ox), float(oy), sign,
+                  aperture, radius, out, wsum)
     image = out[..., 0] if lf.data.ndim == 4 else out
     return (image, wsum) if return_weights else image
 
@@ -251,15 +255,17 @@ def project_blend_reference(lf: LightField, patch_size, pov=(0.0, 0.0), out_heig
     every output position its projection covers.  Kept as the baseline that
     the benchmarks compare against and as an independent check in the tests.
     """
-    from scipy.ndimage import map_coordinates
+    from holo2d.camera import _bilinear_gather
 
     _check_pov(lf, pov)
     ps = _patch_array(lf, patch_size)
     shape = output_shape(lf, out_height)
     xs, ys = output_grid(lf, shape)
-    data = lf.data if lf.data.ndim == 5 else lf.data[..., None]
-    L, K, ny, nx, C = data.shape
+    image = lf.image if lf.image.ndim == 3 else lf.image[..., None]
+    C = image.shape[-1]
+    L, K = lf.grid_shape
     mu_x, mu_y = lf.camera.mu
+    hx, hy = lf.camera.pitch_x / 2, lf.camera.pitch_y / 2
     ox, oy = patch_centre_offset(lf, pov)
     sign = -1.0 if lf.camera.inverted else 1.0
     acc = np.zeros(shape + (C,), np.float64)
@@ -269,26 +275,19 @@ def project_blend_reference(lf: LightField, patch_size, pov=(0.0, 0.0), out_heig
             p = ps[l, k]
             cx, cy = lf.centres[l, k]
             sig = aperture * p
-            reach_x = _TRUNCATE * sig * mu_x / p
-            reach_y = _TRUNCATE * sig * mu_y / p
-            jx = np.flatnonzero(np.abs(xs - cx) <= reach_x)
-            iy = np.flatnonzero(np.abs(ys - cy) <= reach_y)
+            jx = np.flatnonzero(np.abs(xs - cx) <= _TRUNCATE * sig * mu_x / p + 1e-9)
+            iy = np.flatnonzero(np.abs(ys - cy) <= _TRUNCATE * sig * mu_y / p + 1e-9)
             if jx.size == 0 or iy.size == 0:
                 continue
-            du = sign * (xs[jx] - cx) * p / mu_x
-            dv = sign * (ys[iy] - cy) * p / mu_y
-            U = (nx - 1) / 2 + ox + du[None, :]
-            V = (ny - 1) / 2 + oy + dv[:, None]
-            U, V = np.broadcast_arrays(U, V)
-            r2 = (U - (nx - 1) / 2 - ox) ** 2 + (V - (ny - 1) / 2 - oy) ** 2
-            r2 = r2 / sig ** 2
-            inside = (U >= 0) & (V >= 0) & (U <= nx - 1) & (V <= ny - 1) & (r2 <= _TRUNCATE ** 2)
+            du, dv = np.meshgrid(sign * (xs[jx] - cx) * p / mu_x, sign * (ys[iy] - cy) * p / mu_y)
+            r2 = (du ** 2 + dv ** 2) / sig ** 2
+            sx, sy = ox + du, oy + dv
+            inside = (np.abs(sx) <= hx) & (np.abs(sy) <= hy) & (r2 <= _TRUNCATE ** 2)
             wgt = np.where(inside, np.exp(-0.5 * r2), 0.0)
-            for c in range(C):
-                vals = map_coordinates(data[l, k, :, :, c].astype(np.float64), [V, U],
-                                       order=1, mode="nearest")
-                acc[iy[:, None], jx[None, :], c] += wgt * vals
+            b = lf.bounds[:, l, k]
+            vals = _bilinear_gather(image, cx + sx, cy + sy, (b[0], b[2]), (b[1], b[3]))
+            acc[iy[:, None], jx[None, :]] += wgt[..., None] * vals
             wt[iy[:, None], jx[None, :]] += wgt
     out = np.where(wt[..., None] > 0, acc / np.maximum(wt, 1e-300)[..., None], 0.0)
     out = out.astype(np.float32)
-    return out[..., 0] if lf.data.ndim == 4 else out
+    return out[..., 0] if lf.image.ndim == 2 else out

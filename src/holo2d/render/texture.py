@@ -18,7 +18,7 @@ from scipy.ndimage import map_coordinates
 
 from holo2d.camera import LightField
 from holo2d.errors import InputError
-from holo2d.render.projection import (_check_pov, patch_centre_offset, project_blend)
+from holo2d.render.projection import _check_pov, patch_centre_offset, project_blend
 
 __all__ = ["ave", "vsbe", "sspe", "sspbe", "focal_stack", "patch_samples"]
 
@@ -59,20 +59,11 @@ def patch_samples(lf: LightField, size: int, pov=(0.0, 0.0)) -> np.ndarray:
     ui = np.round(u)
     vi = np.round(v)
     if np.allclose(u, ui) and np.allclose(v, vi):
-        patch = data[:, :, vi.astype(int)][:, :, :, ui.astype(int)]
+        patch = data[:, :, vi.astype(int)][:, :, :, ui.astype(int)]  # exact indexing
     else:
-        # separable bilinear interpolation (Eq. 23-25) inside each micro-image
-        u0 = np.clip(np.floor(u).astype(int), 0, max(nx - 2, 0))
-        v0 = np.clip(np.floor(v).astype(int), 0, max(ny - 2, 0))
-        a = (u - u0).astype(np.float32)[None, None, None, :, None]
-        b = (v - v0).astype(np.float32)[None, None, :, None, None]
-        u1 = np.minimum(u0 + 1, nx - 1)
-        v1 = np.minimum(v0 + 1, ny - 1)
-        rows0 = data[:, :, v0]
-        rows1 = data[:, :, v1]
-        top = rows0[:, :, :, u0] * (1 - a) + rows0[:, :, :, u1] * a
-        bottom = rows1[:, :, :, u0] * (1 - a) + rows1[:, :, :, u1] * a
-        patch = top * (1 - b) + bottom * b
+        # one bilinear interpolation (Eq. 23-25) from the sensor, inside each cell
+        patch = lf.sample(u - (nx - 1) / 2, v - (ny - 1) / 2)
+        patch = patch if patch.ndim == 5 else patch[..., None]
     if lf.camera.inverted:
         patch = patch[:, :, ::-1, ::-1]
     return _squeeze(lf, np.ascontiguousarray(patch, dtype=np.float32))

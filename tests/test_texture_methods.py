@@ -1,0 +1,109 @@
+"""AVe, VSBe, SSPe, SSPBe on hand-made light fields (exact values)."""
+import numpy as np
+import pytest
+
+from holo2d.camera import Camera, light_field
+from holo2d.errors import InputError
+from holo2d.render.projection import project_blend, project_blend_reference
+from holo2d.render.texture import _upsample_bicubic, ave, focal_stack, patch_samples, sspbe, sspe, vsbe
+
+
+def _raw(shape=(45, 60, 3), seed=0):
+    return np.random.default_rng(seed).random(shape).astype(np.float32)
+
+
+@pytest.mark.parametrize("pov", [(0, 0), (2, -1), (-3, 3)])
+def test_ave_is_exact_raw_sample(pov):
+    img = _raw()
+    cam = Camera(pitch_x=15)
+    out = ave(light_field(img, cam), pov=pov)
+    assert out.shape == (3, 4, 3)
+    for l in range(3):
+        for k in range(4):
+            # centre sample of micro-image (k, l) is pixel 15k + 7; PoV adds (u, v)
+            np.testing.assert_array_equal(out[l, k], img[15 * l + 7 + pov[1], 15 * k + 7 + pov[0]])
+
+
+def test_ave_inverted_reads_mirrored_pov():
+    img = _raw()
+    out = ave(light_field(img, Camera(pitch_x=15, inverted=True)), pov=(2, 1))
+    np.testing.assert_array_equal(out[1, 2], img[15 + 7 - 1, 30 + 7 - 2])
+
+
+def test_vsbe_drift_zero_is_mean_of_upsampled_views():
+    img = _raw((60, 60))
+    lf = light_field(img, Camera(pitch_x=12))
+    out = vsbe(lf, views=3, drift=0)
+    views = [_upsample_bicubic(ave(lf, pov=(dx, dy))[..., None].astype(np.float64), 3)[..., 0]
+             for dy in (-1, 0, 1) for dx in (-1, 0, 1)]
+    np.testing.assert_allclose(out, np.clip(np.mean(views, axis=0), 0, 1), atol=1e-6)
+    assert out.shape == (15, 15)
+
+
+def test_vsbe_drift_moves_views_by_eq5():
+    img = _raw((60, 60))
+    lf = light_field(img, Camera(pitch_x=12))
+    a = vsbe(lf, views=2, drift=2)
+    b = vsbe(lf, views=2, drift=0)
+    assert a.shape == b.shape and not np.allclose(a, b)
+
+
+def test_sspe_tiles_centre_patches():
+    img = _raw((45, 60))
+    lf = light_field(img, Camera(pitch_x=15))
+    out = sspe(lf, patch=5)
+    assert out.shape == (15, 20)
+    # tile (k=2, l=1) is pixels 15k+5..15k+9 x 15l+5..15l+9
+    np.testing.assert_array_equal(out[5:10, 10:15], img[20:25, 35:40])
+
+
+def test_sspe_inverted_patches_are_flipped():
+    img = _raw((45, 60))
+    up = sspe(light_field(img, Camera(pitch_x=15)), patch=5)
+    inv = sspe(light_field(img, Camera(pitch_x=15, inverted=True)), patch=5)
+    np.testing.assert_array_equal(inv[5:10, 10:15], up[5:10, 10:15][::-1, ::-1])
+
+
+def test_patch_even_size_interpolates_half_sample():
+    yy, xx = np.mgrid[0:45, 0:60].astype(np.float32)
+    ramp = (xx + 0.5) / 100
+    p = patch_samples(light_field(ramp, Camera(pitch_x=15)), 4)
+    # centre 7.5 -> samples at 6, 7, 8, 9 (index space) = x 6.5..9.5 shifted by -0.5
+    np.testing.assert_allclose(p[0, 0, 0], (np.arange(4) + 6.0) / 100, atol=1e-6)
+
+
+def test_patch_leaving_micro_image_refused():
+    lf = light_field(_raw((45, 60)), Camera(pitch_x=15))
+    with pytest.raises(InputError, match="leaves the micro-image"):
+        patch_samples(lf, 9, pov=(5, 0))
+
+
+@pytest.mark.parametrize("cam", [Camera(pitch_x=12), Camera(pitch_x=12, inverted=True),
+                                 Camera(pitch_x=11.6, rotation=1.5), Camera(pitch_x=12, grid="hex")])
+def test_kernel_equals_reference_scatter(cam):
+    img = _raw((96, 120, 3), seed=3)
+    lf = light_field(img, cam)
+    ps = np.random.default_rng(4).uniform(3, 5, lf.grid_shape)
+    a = project_blend(lf, ps, pov=(1.0, -0.5), out_height=50)
+    b = project_blend_reference(lf, ps, pov=(1.0, -0.5), out_height=50)
+    np.testing.assert_allclose(a, b, atol=2e-6)
+
+
+def test_constant_image_stays_constant_and_covers():
+    lf = light_field(np.full((60, 90), 0.3, np.float32), Camera(pitch_x=15, inverted=True))
+    img, w = project_blend(lf, 5.5, out_height=30, return_weights=True)
+    np.testing.assert_allclose(img, 0.3, atol=1e-6)
+    assert (w > 0).all()
+
+
+def test_focal_stack_equals_single_renders():
+    lf = light_field(_raw((45, 60)), Camera(pitch_x=15))
+    stack = dict(focal_stack(lf, [3.0, 4.5]))
+    np.testing.assert_array_equal(stack[4.5], sspbe(lf, patch=4.5))
+
+
+def test_aperture_blurs_more():
+    lf = light_field(_raw((90, 120)), Camera(pitch_x=15))
+    sharp = project_blend(lf, 4.0, aperture=0.5)
+    soft = project_blend(lf, 4.0, aperture=2.0)
+    assert np.abs(np.diff(soft, axis=1)).mean() < np.abs(np.diff(sharp, axis=1)).mean()
