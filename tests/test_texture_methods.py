@@ -107,3 +107,31 @@ def test_aperture_blurs_more():
     sharp = project_blend(lf, 4.0, aperture=0.5)
     soft = project_blend(lf, 4.0, aperture=2.0)
     assert np.abs(np.diff(soft, axis=1)).mean() < np.abs(np.diff(sharp, axis=1)).mean()
+
+
+def test_pixel_patch_size_equals_scalar_and_variance_is_zero_in_focus():
+    lf = light_field(_raw((60, 90, 3)), Camera(pitch_x=15))
+    a = project_blend(lf, 4.5, out_height=30)
+    b, var = project_blend(lf, None, out_height=30, pixel_patch_size=np.full((30, 45), 4.5),
+                           return_variance=True)
+    np.testing.assert_array_equal(a, b)
+    assert var.shape == (30, 45) and (var >= 0).all()
+    # a constant scene is photo-consistent at any depth
+    flat = light_field(np.full((60, 90), 0.4, np.float32), Camera(pitch_x=15))
+    _, v = project_blend(flat, 4.0, out_height=30, return_variance=True)
+    assert v.max() < 1e-6
+
+
+def test_eq20_pov_moves_a_point_by_pov_times_mu_over_ps():
+    # one bright sample at c_k + pov + d lands at P = c_k + d * mu / PS (Eq. 20)
+    img = np.zeros((150, 150), np.float32)
+    cam = Camera(pitch_x=15)
+    k, l, pov, d, ps = 4, 5, (2, -3), (1, 2), 5.0
+    cx, cy = cam.centre(k, l)
+    img[int(cy + pov[1] + d[1]), int(cx + pov[0] + d[0])] = 1.0
+    out, w = project_blend(light_field(img, cam), ps, pov=pov, return_weights=True)
+    yy, xx = np.mgrid[0:150, 0:150] + 0.5
+    own = (np.abs(xx - cx) < 7.5) & (np.abs(yy - cy) < 7.5)  # micro-image k's own cell
+    peak = np.unravel_index(np.argmax(np.where(own, out * w, 0)), out.shape)
+    assert abs(peak[1] + 0.5 - (cx + d[0] * 15 / ps)) <= 1.5
+    assert abs(peak[0] + 0.5 - (cy + d[1] * 15 / ps)) <= 1.5

@@ -96,10 +96,13 @@ def _patch_array(lf, patch_size) -> np.ndarray:
 
 
 @numba.njit(parallel=True, cache=True, fastmath=True)
-def _blend_kernel(image, centres, bounds, ps, xs, ys, grid_origin, grid_inv,
-                  mu_x, mu_y, half_x, half_y, pov_x, pov_y, sign, aperture, radius, out, wsum):
+def _blend_kernel(image, centres, bounds, ps, ps_pix, xs, ys, grid_origin, grid_inv,
+                  mu_x, mu_y, half_x, half_y, pov_x, pov_y, sign, aperture, radius, out, wsum,
+                  var):
     H, W, C = image.shape
     L, K = ps.shape
+    per_pixel = ps_pix.shape[0] > 0
+    want_var = var.shape[0] > 0
     h = ys.shape[0]
     w = xs.shape[0]
     cut = _TRUNCATE * _TRUNCATE
@@ -115,10 +118,12 @@ def _blend_kernel(image, centres, bounds, ps, xs, ys, grid_origin, grid_inv,
             acc0 = 0.0
             acc1 = 0.0
             acc2 = 0.0
+            sq = 0.0
             wt = 0.0
+            p_pix = ps_pix[i, j] if per_pixel else 0.0
             for l in range(max(0, l_c - radius), min(L, l_c + radius + 1)):
                 for k in range(max(0, k_c - radius - 1), min(K, k_c + radius + 2)):
-                    p = ps[l, k]
+                    p = p_pix if per_pixel else ps[l, k]
                     cx = centres[l, k, 0]
                     cy = centres[l, k, 1]
                     # Eq. 20 inverted: sample offset from the patch centre
@@ -153,6 +158,8 @@ def _blend_kernel(image, centres, bounds, ps, xs, ys, grid_origin, grid_inv,
                         sa = (1 - a) * image[y0, x0, c] + a * image[y0, x1, c]
                         sb = (1 - a) * image[y1, x0, c] + a * image[y1, x1, c]
                         val = (1 - b) * sa + b * sb
+                        if want_var:
+                            sq += wgt * val * val
                         if c == 0:
                             acc0 += wgt * val
                         elif c == 1:
@@ -167,6 +174,9 @@ def _blend_kernel(image, centres, bounds, ps, xs, ys, grid_origin, grid_inv,
                     out[i, j, 1] = acc1 / wt
                 if C > 2:
                     out[i, j, 2] = acc2 / wt
+                if want_var:
+                    m2 = acc0 * acc0 + acc1 * acc1 + acc2 * acc2
+                    var[i, j] = max(0.0, (sq - m2 / wt) / (wt * C))
 
 
 def _grid_affine(lf: LightField):
@@ -185,7 +195,8 @@ def _grid_affine(lf: LightField):
 
 
 def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
-                  aperture: float = 1.0, return_weights: bool = False):
+                  aperture: float = 1.0, return_weights: bool = False,
+                  pixel_patch_size=None, return_variance: bool = False):
     """Render the X plane by integral projection and Gaussian blending.
 
     Implements thesis Eq. 19-28 (with SPEC §3's reading of Eq. 19-20).
@@ -208,11 +219,20 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         more of each micro-image (shallower depth of field).
     return_weights : bool
         Also return the per-pixel weight sum ``w_t`` (Eq. 28); 0 = no sample.
+    pixel_patch_size : (h', w') array, optional
+        A patch size per *output* pixel instead of per micro-image: every
+        output position X is rendered at its own depth (DBe's per-pixel
+        projection, thesis §3.3.2); ``patch_size`` is then ignored.
+    return_variance : bool
+        Also return the weighted variance of the samples blended into each
+        output pixel (mean over channels): the multi-view photo-consistency
+        data term of a candidate depth (DBe, thesis §3.3.2).
 
     Returns
     -------
     image : (h', w'[, C]) float32 array
     weights : (h', w') float32 array, only with ``return_weights``
+    variance : (h', w') float32 array, only with ``return_variance``
 
     Examples
     --------
@@ -227,8 +247,17 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
     aperture = float(aperture)
     if not (aperture > 0 and math.isfinite(aperture)):
         raise InputError(f"aperture must be positive, got {aperture}")
-    ps = _patch_array(lf, patch_size)
     shape = output_shape(lf, out_height)
+    if pixel_patch_size is not None:
+        ps_pix = np.ascontiguousarray(pixel_patch_size, dtype=np.float64)
+        if ps_pix.shape != shape:
+            raise InputError(f"pixel_patch_size must have the output shape {shape}, got {ps_pix.shape}")
+        if not np.isfinite(ps_pix).all() or (ps_pix <= 0).any():
+            raise InputError("patch sizes must be positive and finite")
+        ps = np.ones(lf.grid_shape)
+    else:
+        ps_pix = np.zeros((0, 0))
+        ps = _patch_array(lf, patch_size)
     xs, ys = output_grid(lf, shape)
     origin, A, Ainv = _grid_affine(lf)
     image = lf.image if lf.image.ndim == 3 else lf.image[..., None]
@@ -239,12 +268,16 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
     C = image.shape[-1]
     out = np.zeros(shape + (C,), np.float32)
     wsum = np.zeros(shape, np.float32)
+    var = np.zeros(shape if return_variance else (0, 0), np.float32)
     _blend_kernel(image, np.ascontiguousarray(lf.centres), np.ascontiguousarray(lf.bounds), ps,
-                  xs, ys, origin, Ainv, float(mu_x), float(mu_y),
+                  ps_pix, xs, ys, origin, Ainv, float(mu_x), float(mu_y),
                   lf.camera.pitch_x / 2, lf.camera.pitch_y / 2, float(ox), float(oy), sign,
-                  aperture, radius, out, wsum)
-    image = out[..., 0] if lf.data.ndim == 4 else out
-    return (image, wsum) if return_weights else image
+                  aperture, radius, out, wsum, var)
+    result = out[..., 0] if lf.image.ndim == 2 else out
+    if not (return_weights or return_variance):
+        return result
+    extra = (result,) + ((wsum,) if return_weights else ()) + ((var,) if return_variance else ())
+    return extra
 
 
 def project_blend_reference(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
