@@ -1,0 +1,214 @@
+"""The patch-seam index: a holoscopy-aware artefact measure (thesis §7.2.2)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from holo2d.errors import InputError
+from holo2d.metrics._input import check_image, check_not_constant
+
+__all__ = ["seam_index", "boundary_cells", "complete_extent"]
+
+
+def _camera_geometry(camera):
+    """Read pitch, offset, rotation and grid from any object that has them."""
+    try:
+        px, py = float(camera.pitch_x), float(camera.pitch_y)
+        ox, oy = float(camera.offset_x), float(camera.offset_y)
+        rot = float(camera.rotation)
+        grid = str(getattr(camera, "grid", "square")).lower()
+    except (AttributeError, TypeError, ValueError) as exc:
+        raise InputError(f"camera lacks a usable pitch_x, pitch_y, offset_x, offset_y or "
+                         f"rotation ({exc}); load it with Camera.load or give all five") from None
+    if not all(math.isfinite(v) for v in (px, py, ox, oy, rot)):
+        raise InputError("camera geometry has NaN or infinite values; check the camera file")
+    if px <= 0 or py <= 0:
+        raise InputError(f"camera pitch must be > 0 px, not ({px:g}, {py:g}); "
+                         "check the camera file")
+    if grid not in ("square", "hex"):
+        raise InputError(f"camera grid must be 'square' or 'hex', not '{grid}'")
+    return px, py, ox, oy, rot, grid
+
+
+def _source_shape(source_shape):
+    """``(h, w)`` from ``(h, w)`` or an image shape ``(h, w, c)``."""
+    try:
+        dims = [] if isinstance(source_shape, (str, bytes)) else [int(v) for v in source_shape]
+    except (TypeError, ValueError):
+        dims = []
+    if len(dims) not in (2, 3):
+        raise InputError(f"source shape must be (height, width) in pixels, not {source_shape!r}; "
+                         "give the pre-processed raw's size")
+    h, w = dims[:2]
+    if h <= 0 or w <= 0:
+        raise InputError(f"source shape must be positive, not {h}x{w} (HxW)")
+    return h, w
+
+
+def _extent(extent, h, w):
+    if extent is None:
+        return 0.0, 0.0, float(w), float(h)
+    try:
+        x0, y0, x1, y1 = (float(v) for v in extent)
+    except (TypeError, ValueError):
+        raise InputError(f"extent must be (x0, y0, x1, y1), not {extent!r}") from None
+    if not all(math.isfinite(v) for v in (x0, y0, x1, y1)) or x1 <= x0 or y1 <= y0:
+        raise InputError(f"extent ({x0:g}, {y0:g}, {x1:g}, {y1:g}) is empty or not finite; "
+                         "give x0 < x1 and y0 < y1")
+    return x0, y0, x1, y1
+
+
+def complete_extent(camera, source_shape) -> tuple:
+    """X-plane region ``(x0, y0, x1, y1)`` of the complete micro-images' cells.
+
+    It is the region holo2d's renderers extract (``LightField.extent``): the
+    union of the pitch cells around the centres of the micro-images that lie
+    wholly inside the pre-processed image.  Needs a camera with a
+    ``centres(shape)`` method, such as :class:`holo2d.camera.Camera`.
+    """
+    h, w = _source_shape(source_shape)
+    px, py, *_ = _camera_geometry(camera)
+    c = np.asarray(camera.centres((h, w)))
+    return (float(c[..., 0].min() - px / 2), float(c[..., 1].min() - py / 2),
+            float(c[..., 0].max() + px / 2), float(c[..., 1].max() + py / 2))
+
+
+def boundary_cells(shape, camera, source_shape, extent=None):
+    """Micro-image index ``(k, l)`` of every pixel of an extraction.
+
+    Output pixel ``(i, j)`` (centre ``(j + 0.5, i + 0.5)``) sits at
+    ``X = (x0 + (j + 0.5) (x1 - x0) / w', y0 + (i + 0.5) (y1 - y0) / h')`` in
+    the X plane; for the default extent, the whole source ``(0, 0, w, h)``,
+    that is ``((j + 0.5) w / w', (i + 0.5) h / h')`` (SPEC §3: positions scale
+    by ``(w'/w, h'/h)``, thesis Eq. 22).  The pixel belongs to the
+    micro-image whose centre ``c_kl = offset + R(rotation) (k p_x, l p_y)``
+    (hex: odd rows ``+ p_x / 2``) is nearest along the grid axes, i.e. whose
+    cell ``c_kl +- pitch / 2`` holds it.
+
+    Parameters
+    ----------
+    shape : (h', w')
+        Size of the extraction.
+    camera : object
+        With ``pitch_x``, ``pitch_y``, ``offset_x``, ``offset_y``,
+        ``rotation`` (degrees) and ``grid`` ('square' | 'hex').
+    source_shape : (h, w) or (h, w, c)
+        Size of the pre-processed raw image (the X plane).
+    extent : (x0, y0, x1, y1), optional
+        X-plane region the extraction covers; default the whole source.
+
+    Returns
+    -------
+    k, l : (h', w') int64 arrays
+    """
+    px, py, ox, oy, rot, grid = _camera_geometry(camera)
+    h, w = _source_shape(source_shape)
+    x0, y0, x1, y1 = _extent(extent, h, w)
+    hh, ww = int(shape[0]), int(shape[1])
+    x = x0 + (np.arange(ww) + 0.5) * ((x1 - x0) / ww) - ox
+    y = y0 + (np.arange(hh) + 0.5) * ((y1 - y0) / hh) - oy
+    c, s = math.cos(math.radians(rot)), math.sin(math.radians(rot))
+    # grid coordinates: R(rotation)^T (X - offset)
+    u = c * x[None, :] + s * y[:, None]
+    v = -s * x[None, :] + c * y[:, None]
+    row = np.floor(v / py + 0.5).astype(np.int64)
+    if grid == "hex":
+        u = u - (px / 2.0) * (row % 2)
+    col = np.floor(u / px + 0.5).astype(np.int64)
+    return col, row
+
+
+def seam_index(image, camera, source_shape, *, extent=None) -> float:
+    """Patch-seam index of an extraction: gradient across micro-lens boundaries vs. elsewhere.
+
+    1 means no seams (the image is as smooth across the boundaries of the
+    micro-images as anywhere else); tiled patches that do not join give
+    values well above 1 (about 1.5-3 for visibly misaligned patches).
+
+    Parameters
+    ----------
+    image : (h', w'[, 3]) array
+        The 2D extraction; uint8/uint16 or float in [0, 1].  RGB is averaged
+        over the channels.
+    camera : object
+        The camera of the raw image the extraction came from: any object with
+        float ``pitch_x``, ``pitch_y``, ``offset_x``, ``offset_y``,
+        ``rotation`` (degrees) and ``grid`` ('square' | 'hex'), e.g.
+        :class:`holo2d.camera.Camera`.
+    source_shape : (h, w) or (h, w, c)
+        Size of the pre-processed raw image (after crop and rotation).
+    extent : (x0, y0, x1, y1), optional
+        The X-plane region the image shows, in pre-processed pixels.  Default
+        the whole source ``(0, 0, w, h)`` (SPEC §3); holo2d's renderers show
+        the cells of the complete micro-images, :func:`complete_extent`
+        (``LightField.extent``), which is the same for a raw whose border
+        micro-images are all complete.
+
+    Returns
+    -------
+    index : float
+        ``inf`` when the image changes only across the boundaries.
+
+    Raises
+    ------
+    InputError
+        For a bad camera or source shape, micro-images narrower than 2
+        pixels in the extraction, no boundary inside it, a constant image, or
+        NaN values.
+
+    Notes
+    -----
+    In the X plane (SPEC §3) the patch of micro-image ``k`` lands about its
+    centre ``c_k``, so whatever its patch size, the seams between patches
+    lie on the lines ``c_k +- pitch / 2``; scaled to the output size they are
+    the boundaries of :func:`boundary_cells`.  With ``d`` the absolute
+    differences of horizontally and vertically adjacent pixels,
+
+    ``seam = mean(d over pairs in different cells) / mean(d over pairs in one cell)``.
+
+    This is the measure that the thesis's future work (§7.2.2) asks for; it
+    is holo2d's own, not a published metric.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> from skimage import data
+    >>> cam = SimpleNamespace(pitch_x=16.0, pitch_y=16.0, offset_x=8.0,
+    ...                       offset_y=8.0, rotation=0.0, grid="square")
+    >>> img = data.grass()
+    >>> abs(seam_index(img, cam, img.shape) - 1) < 0.05
+    True
+    """
+    a = check_image(image)
+    px, py, *_ = _camera_geometry(camera)
+    h, w = _source_shape(source_shape)
+    x0, y0, x1, y1 = _extent(extent, h, w)
+    g = a.astype(np.float64)
+    if g.ndim == 3:
+        g = g.mean(axis=2)
+    check_not_constant(g, "the seam index")
+    hh, ww = g.shape
+    size_x, size_y = px * ww / (x1 - x0), py * hh / (y1 - y0)
+    if min(size_x, size_y) < 2.0:
+        raise InputError(f"micro-images are only {size_x:.2f}x{size_y:.2f} px in this "
+                         f"{ww}x{hh} image; the seam index needs at least 2 px per micro-image "
+                         "(check --source-shape, or rate a larger extraction)")
+    k, l = boundary_cells(g.shape, camera, (h, w), (x0, y0, x1, y1))
+    across_h = (k[:, 1:] != k[:, :-1]) | (l[:, 1:] != l[:, :-1])
+    across_v = (k[1:, :] != k[:-1, :]) | (l[1:, :] != l[:-1, :])
+    d_h = np.abs(np.diff(g, axis=1))
+    d_v = np.abs(np.diff(g, axis=0))
+    n_across = int(across_h.sum() + across_v.sum())
+    n_inside = across_h.size + across_v.size - n_across
+    if n_across == 0:
+        raise InputError("no micro-lens boundary falls inside the image; check the camera "
+                         "and the source shape")
+    if n_inside == 0:
+        raise InputError("every pixel pair crosses a micro-lens boundary; check the camera "
+                         "and the source shape")
+    across = (d_h[across_h].sum() + d_v[across_v].sum()) / n_across
+    inside = (d_h[~across_h].sum() + d_v[~across_v].sum()) / n_inside
+    if inside == 0:
+        return float("inf")
+    return float(across / inside)
