@@ -39,6 +39,16 @@ def test_json_keys_and_values(cli, capsys, images):
     assert rows[0]["aqi"] == aqi(g)
 
 
+def test_rgb_file_gives_the_library_numbers(cli, capsys, tmp_path):
+    from holo2d.io import read_image
+    p = tmp_path / "rgb.png"
+    write_image(p, data.chelsea())
+    assert cli(["metrics", p, "--json"]) == 0
+    (row,) = json.loads(_stdout(capsys))
+    img = read_image(p)
+    assert (row["niqe"], row["brisque"], row["aqi"]) == (niqe(img), brisque(img), aqi(img))
+
+
 def test_reference_adds_psnr_ssim(cli, capsys, images):
     assert cli(["metrics", images["camera blur"], images["camera"],
                 "--reference", images["camera"], "--json", "-q"]) == 0

@@ -12,6 +12,7 @@ Quick start
 >>> img = holo2d.extract(raw, holo2d.Camera(pitch_x=75, inverted=True))  # doctest: +SKIP
 """
 from holo2d.api import extract, prepare, read, render
+from holo2d.dapbe import dapbe  # the function shadows the module name on purpose
 from holo2d.camera import Camera, LightField, light_field
 from holo2d.errors import InputError
 from holo2d.io import read_image, read_sequence, write_image
@@ -24,9 +25,6 @@ __all__ = ["Camera", "LightField", "light_field", "read", "read_image", "read_se
 
 
 def __getattr__(name):  # lazy: heavy or optional parts load on first use
-    if name == "dapbe":
-        from holo2d.dapbe import dapbe
-        return dapbe
     if name == "calibrate":
         from holo2d.calibrate import calibrate
         return calibrate

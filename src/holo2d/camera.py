@@ -160,6 +160,17 @@ class Camera:
         return (max(1, int(math.floor(self.pitch_y + 1e-6))),
                 max(1, int(math.floor(self.pitch_x + 1e-6))))
 
+    def patch_offset(self, pov) -> tuple[float, float]:
+        """Sensor offset of the PoV patch centre from ``c_k`` (docs/conventions.md).
+
+        ``pov`` is read in the upright frame: ``+pov`` on the sensor for
+        upright micro-images, ``-pov`` for inverted ones (read rotated by
+        180°), so that a PoV shows the scene from the same side whatever the
+        optics (SPEC §4's ``GT(X) = T(X + pov * mu / M)``).
+        """
+        px, py = float(pov[0]), float(pov[1])
+        return (-px, -py) if self.inverted else (px, py)
+
     def replace(self, **changes) -> "Camera":
         """A copy with some fields changed (the camera itself is immutable)."""
         return dataclasses.replace(self, **changes)

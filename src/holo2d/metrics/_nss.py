@@ -14,7 +14,6 @@ import functools
 
 import numba
 import numpy as np
-from scipy.ndimage import correlate1d
 from scipy.special import gamma
 
 from holo2d.metrics._matlab import gaussian_1d
@@ -53,13 +52,87 @@ def _nearest_on_grid(table: np.ndarray, values: np.ndarray, increasing: bool) ->
     return np.where(np.isnan(v), 0, pick)
 
 
+@numba.njit(cache=True)
+def _smooth_pair(a, fw, replicate):  # pragma: no cover - compiled
+    """``w * a`` and ``w * a^2`` for the separable symmetric window ``fw``.
+
+    Along axis 0, then axis 1, each output summed as
+    ``x[0] fw[0] + sum_(j = r..1) (x[-j] + x[j]) fw[j]``: the order of
+    ``scipy.ndimage.correlate1d`` for a symmetric filter, so the result is
+    the same to the last bit.  Borders: replicate, or zeros.
+    """
+    h, w = a.shape
+    r = fw.shape[0] // 2
+    ta = np.empty((h, w))
+    tb = np.empty((h, w))
+    for i in range(h):
+        for j in range(w):
+            v = a[i, j]
+            sa = v * fw[r]
+            sb = (v * v) * fw[r]
+            for k in range(-r, 0):
+                i1 = i + k
+                i2 = i - k
+                if replicate:
+                    x1 = a[max(i1, 0), j]
+                    x2 = a[min(i2, h - 1), j]
+                else:
+                    x1 = a[i1, j] if i1 >= 0 else 0.0
+                    x2 = a[i2, j] if i2 < h else 0.0
+                sa += (x1 + x2) * fw[r + k]
+                sb += (x1 * x1 + x2 * x2) * fw[r + k]
+            ta[i, j] = sa
+            tb[i, j] = sb
+    mu = np.empty((h, w))
+    mu2 = np.empty((h, w))
+    for i in range(h):
+        for j in range(w):
+            sa = ta[i, j] * fw[r]
+            sb = tb[i, j] * fw[r]
+            for k in range(-r, 0):
+                j1 = j + k
+                j2 = j - k
+                if replicate:
+                    j1 = max(j1, 0)
+                    j2 = min(j2, w - 1)
+                    sa += (ta[i, j1] + ta[i, j2]) * fw[r + k]
+                    sb += (tb[i, j1] + tb[i, j2]) * fw[r + k]
+                else:
+                    a1 = ta[i, j1] if j1 >= 0 else 0.0
+                    a2 = ta[i, j2] if j2 < w else 0.0
+                    b1 = tb[i, j1] if j1 >= 0 else 0.0
+                    b2 = tb[i, j2] if j2 < w else 0.0
+                    sa += (a1 + a2) * fw[r + k]
+                    sb += (b1 + b2) * fw[r + k]
+            mu[i, j] = sa
+            mu2[i, j] = sb
+    return mu, mu2
+
+
+@numba.njit(cache=True)
+def _normalise(a, mu, mu2):  # pragma: no cover - compiled
+    h, w = a.shape
+    out = np.empty((h, w))
+    sigma = np.empty((h, w))
+    for i in range(h):
+        for j in range(w):
+            m = mu[i, j]
+            sd = np.sqrt(np.abs(mu2[i, j] - m * m))
+            sigma[i, j] = sd
+            out[i, j] = (a[i, j] - m) / (sd + 1.0)
+    return out, sigma
+
+
 def mscn(image: np.ndarray, mode: str):
     """MSCN coefficients and local deviation of a ``float64`` image.
 
     ``mu = w * I``, ``sigma = sqrt(|w * I^2 - mu^2|)``,
     ``mscn = (I - mu) / (sigma + 1)`` with ``w`` the 7x7 Gaussian window
-    (sigma 7/6) of ``fspecial`` (applied separably); Eq. 1-2 of Mittal et al.
-    (2012).
+    (sigma 7/6) of ``fspecial``, applied separably (rows, then columns); Eq.
+    1-2 of Mittal et al. (2012).  The arithmetic is that of
+    ``scipy.ndimage.correlate1d`` and NumPy, to the last bit (see
+    ``tests/test_metrics_nss.py``): NIQE and BRISQUE of images with exactly
+    flat areas depend on the rounding of ``I - mu`` there (docs/metrics.md).
 
     Parameters
     ----------
@@ -74,15 +147,11 @@ def mscn(image: np.ndarray, mode: str):
     -------
     mscn, sigma : (M, N) float64 arrays
     """
-    g = gaussian_1d(7, 7.0 / 6.0)
-
-    def smooth(a):
-        return correlate1d(correlate1d(a, g, axis=0, mode=mode, cval=0.0),
-                           g, axis=1, mode=mode, cval=0.0)
-
-    mu = smooth(image)
-    sigma = np.sqrt(np.abs(smooth(image * image) - mu * mu))
-    return (image - mu) / (sigma + 1.0), sigma
+    if mode not in ("constant", "nearest"):
+        raise ValueError(f"mode must be 'constant' or 'nearest', not {mode!r}")
+    a = np.ascontiguousarray(image, dtype=np.float64)
+    mu, mu2 = _smooth_pair(a, gaussian_1d(7, 7.0 / 6.0), mode == "nearest")
+    return _normalise(a, mu, mu2)
 
 
 def ggd_fit(moments: np.ndarray):
@@ -94,7 +163,7 @@ def ggd_fit(moments: np.ndarray):
     Parameters
     ----------
     moments : (B, 7) array
-        From :func:`block_moments` (values, not products).
+        Set 0 of :func:`block_moments` (the values, not products).
 
     Returns
     -------
@@ -110,58 +179,64 @@ def ggd_fit(moments: np.ndarray):
 
 
 @numba.njit(cache=True)
-def _row_moments(a, bh, bw, dy, dx, product):  # pragma: no cover - compiled
-    """Per-row partial moments of ``v`` inside every ``bh`` x ``bw`` block of ``a``.
+def _row_moments(a, bh, bw, shifts):  # pragma: no cover - compiled
+    """Per-row partial moments inside every ``bh`` x ``bw`` block of ``a``.
 
-    ``v = a`` (``product`` False) or ``v = a * roll(a, (dy, dx))`` with the
-    roll circular inside each block (MATLAB ``circshift`` on the block).
-    Returns ``(n_blocks, bh, 6)``: count and sum of squares of the negative
-    and of the positive values, sum of ``|v|``, sum of ``v^2``; blocks in
-    column-major order (MATLAB ``blkproc``).
+    Set 0 is ``v = a``; set ``s + 1`` is ``v = a * roll(a, shifts[s])`` with
+    the roll circular inside each block (MATLAB ``circshift`` on the block).
+    Returns ``(1 + n_shifts, n_blocks, bh, 6)``: count and sum of squares of
+    the negative and of the positive values, sum of ``|v|``, sum of ``v^2``;
+    blocks in column-major order (MATLAB ``blkproc``).  Every sum runs along
+    the row in order, so each set gives the same bits as when computed alone.
     """
     h, w = a.shape
     nbr = h // bh
     nbc = w // bw
-    out = np.zeros((nbr * nbc, bh, 6))
-    dxm = dx % bw
+    ns = shifts.shape[0]
+    out = np.zeros((ns + 1, nbr * nbc, bh, 6))
+    acc = np.zeros((ns + 1, 5))
+    rows = np.empty(ns, np.int64)
+    cols = np.empty(ns, np.int64)
     for y in range(nbr * bh):
         br = y // bh
         i = y - br * bh
-        yy = br * bh + (i - dy) % bh
+        for s in range(ns):
+            rows[s] = br * bh + (i - shifts[s, 0]) % bh
+            cols[s] = shifts[s, 1] % bw
         for bc in range(nbc):
             b = bc * nbr + br
-            n_neg = 0.0
-            s_neg = 0.0
-            n_pos = 0.0
-            s_pos = 0.0
-            s_abs = 0.0
+            acc[:] = 0.0
             x0 = bc * bw
             for j in range(bw):
-                v = a[y, x0 + j]
-                if product:
-                    jj = j - dxm
-                    if jj < 0:
-                        jj += bw
-                    v = v * a[yy, x0 + jj]
-                q = v * v
-                neg = 1.0 if v < 0.0 else 0.0  # branch-free; adding 0.0 changes no sum
-                pos = 1.0 if v > 0.0 else 0.0
-                n_neg += neg
-                s_neg += neg * q
-                n_pos += pos
-                s_pos += pos * q
-                s_abs += abs(v)
-            out[b, i, 0] = n_neg
-            out[b, i, 1] = s_neg
-            out[b, i, 2] = n_pos
-            out[b, i, 3] = s_pos
-            out[b, i, 4] = s_abs
-            out[b, i, 5] = s_neg + s_pos
+                u = a[y, x0 + j]
+                for s in range(ns + 1):
+                    if s == 0:
+                        v = u
+                    else:
+                        jj = j - cols[s - 1]
+                        if jj < 0:
+                            jj += bw
+                        v = u * a[rows[s - 1], x0 + jj]
+                    q = v * v
+                    neg = 1.0 if v < 0.0 else 0.0  # branch-free; adding 0.0 changes no sum
+                    pos = 1.0 if v > 0.0 else 0.0
+                    acc[s, 0] += neg
+                    acc[s, 1] += neg * q
+                    acc[s, 2] += pos
+                    acc[s, 3] += pos * q
+                    acc[s, 4] += abs(v)
+            for s in range(ns + 1):
+                out[s, b, i, 0] = acc[s, 0]
+                out[s, b, i, 1] = acc[s, 1]
+                out[s, b, i, 2] = acc[s, 2]
+                out[s, b, i, 3] = acc[s, 3]
+                out[s, b, i, 4] = acc[s, 4]
+                out[s, b, i, 5] = acc[s, 1] + acc[s, 3]
     return out
 
 
-def block_moments(a: np.ndarray, block: tuple, shift=None) -> np.ndarray:
-    """Moments of the values (or of the products with a circular neighbour) per block.
+def block_moments(a: np.ndarray, block: tuple, shifts=()) -> np.ndarray:
+    """Moments of the values, and of the products with circular neighbours, per block.
 
     Parameters
     ----------
@@ -169,22 +244,23 @@ def block_moments(a: np.ndarray, block: tuple, shift=None) -> np.ndarray:
         MSCN coefficients; M, N multiples of the block size.
     block : (bh, bw)
         Block size; ``a.shape`` for the whole image.
-    shift : (dy, dx) or None
-        Neighbour for the products ``a * roll(a, shift)`` (inside each block),
-        or None for the values themselves.
+    shifts : sequence of (dy, dx)
+        Neighbours for the products ``a * roll(a, shift)`` (inside each block).
 
     Returns
     -------
-    moments : (n_blocks, 7) float64 array
-        Count and sum of squares of negatives, of positives, sum of absolute
-        values, sum of squares, number of values; blocks in column-major order.
+    moments : (1 + len(shifts), n_blocks, 7) float64 array
+        ``[0]`` for the values, ``[s + 1]`` for the products with neighbour
+        ``s``; per block: count and sum of squares of negatives, of
+        positives, sum of absolute values, sum of squares, number of values;
+        blocks in column-major order.
     """
     a = np.ascontiguousarray(a, dtype=np.float64)
-    dy, dx = shift if shift is not None else (0, 0)
     bh, bw = int(block[0]), int(block[1])
-    partial = _row_moments(a, bh, bw, int(dy), int(dx), shift is not None)
-    m = partial.sum(axis=1)
-    return np.hstack([m, np.full((m.shape[0], 1), float(bh * bw))])
+    sh = np.array(list(shifts), dtype=np.int64).reshape(-1, 2)
+    m = _row_moments(a, bh, bw, sh).sum(axis=2)
+    count = np.full(m.shape[:2] + (1,), float(bh * bw))
+    return np.concatenate([m, count], axis=2)
 
 
 def aggd_fit(moments: np.ndarray):
@@ -197,7 +273,7 @@ def aggd_fit(moments: np.ndarray):
     Parameters
     ----------
     moments : (B, 7) array
-        From :func:`block_moments`.
+        One set of :func:`block_moments`.
 
     Returns
     -------

@@ -57,7 +57,9 @@ def directional_entropy(gray: np.ndarray, theta: float) -> np.ndarray:
     -------
     entropy : (M, N) float64 array in [0, 1]
     """
-    return _entropy(_padded(gray), theta, gray.shape)
+    offsets = np.array([window_offsets(theta)], dtype=np.int64)
+    _, maps = _entropy_rows(_padded(gray), offsets, gray.shape[0], gray.shape[1], True)
+    return maps[0]
 
 
 def _padded(gray: np.ndarray) -> np.ndarray:
@@ -66,56 +68,69 @@ def _padded(gray: np.ndarray) -> np.ndarray:
     return np.pad(np.asarray(gray, np.float64) + eps, N // 2, mode="symmetric")
 
 
-def _entropy(z: np.ndarray, theta: float, shape) -> np.ndarray:
-    offsets = np.array(window_offsets(theta), dtype=np.int64)
-    return _entropy_map(z, offsets, int(shape[0]), int(shape[1]))
+@numba.njit(cache=True, inline="always")
+def _pixel_entropy(z, cy, cx, y1, x1, y2, x2, y3, x3, y4, x4):  # pragma: no cover
+    """Normalised Rényi entropy at padded position ``(cy, cx)`` for one direction.
+
+    ``(y_j, x_j)`` is the offset ``d_j`` of the window sample ``j`` steps from
+    the centre; ``r_j = z(n + d_j) z(n - d_j)``.
+    """
+    eps = 2.220446049250313e-16  # np.finfo(np.float64).eps, MATLAB eps
+    c = math.sqrt(0.5)
+    r0 = z[cy, cx] * z[cy, cx]
+    r1 = z[cy + y1, cx + x1] * z[cy - y1, cx - x1]
+    r2 = z[cy + y2, cx + x2] * z[cy - y2, cx - x2]
+    r3 = z[cy + y3, cx + x3] * z[cy - y3, cx - x3]
+    r4 = z[cy + y4, cx + x4] * z[cy - y4, cx - x4]
+    # DFT of [r4 r3 r2 r1 r0 r1 r2 r3]: W_k = (-1)^k (r0 + 2 r1 cos(pi k/4)
+    # + 2 r2 cos(pi k/2) + 2 r3 cos(3 pi k/4) + (-1)^k r4), W_k = W_(8-k);
+    # only W^2 enters, so the sign (-1)^k is dropped
+    s13 = c * (r1 - r3)
+    w0 = r0 + 2.0 * (r1 + r2 + r3) + r4
+    w1 = r0 + 2.0 * s13 - r4
+    w2 = r0 - 2.0 * r2 + r4
+    w3 = r0 - 2.0 * s13 - r4
+    w4 = r0 - 2.0 * (r1 - r2 + r3) + r4
+    p0 = w0 * w0
+    p1 = w1 * w1
+    p2 = w2 * w2
+    p3 = w3 * w3
+    p4 = w4 * w4
+    # sum P^3 with P = W^2 / (sum W^2 + eps): one division per pixel
+    inv = 1.0 / (p0 + 2.0 * (p1 + p2 + p3) + p4 + eps)
+    s3 = (p0 * p0 * p0 + 2.0 * (p1 * p1 * p1 + p2 * p2 * p2 + p3 * p3 * p3)
+          + p4 * p4 * p4) * (inv * inv * inv)
+    q = -0.5 * math.log2(s3 + eps)
+    if q < 0.0 or q > 3.0:  # outside [0, log2 8]
+        q = 0.0
+    return q / 3.0
 
 
 @numba.njit(cache=True)
-def _entropy_map(z, offsets, h, w):  # pragma: no cover - compiled
-    """The kernel of :func:`directional_entropy` on the padded image ``z``."""
-    eps = np.finfo(np.float64).eps
-    pad = 4
-    c = math.sqrt(0.5)
-    log2n = 3.0
-    # offsets[k] is the sample k steps from the first: r_(4-k) = z(n + d) z(n - d)
-    y4, x4 = offsets[0, 0], offsets[0, 1]
-    y3, x3 = offsets[1, 0], offsets[1, 1]
-    y2, x2 = offsets[2, 0], offsets[2, 1]
-    y1, x1 = offsets[3, 0], offsets[3, 1]
-    out = np.empty((h, w))
-    for y in range(h):
-        cy = y + pad
-        for x in range(w):
-            cx = x + pad
-            r0 = z[cy, cx] * z[cy, cx]
-            r1 = z[cy + y1, cx + x1] * z[cy - y1, cx - x1]
-            r2 = z[cy + y2, cx + x2] * z[cy - y2, cx - x2]
-            r3 = z[cy + y3, cx + x3] * z[cy - y3, cx - x3]
-            r4 = z[cy + y4, cx + x4] * z[cy - y4, cx - x4]
-            # DFT of [r4 r3 r2 r1 r0 r1 r2 r3]: W_k = (-1)^k (r0 + 2 r1 cos(pi k/4)
-            # + 2 r2 cos(pi k/2) + 2 r3 cos(3 pi k/4) + (-1)^k r4), W_k = W_(8-k);
-            # only W^2 enters, so the sign (-1)^k is dropped
-            s13 = c * (r1 - r3)
-            w0 = r0 + 2.0 * (r1 + r2 + r3) + r4
-            w1 = r0 + 2.0 * s13 - r4
-            w2 = r0 - 2.0 * r2 + r4
-            w3 = r0 - 2.0 * s13 - r4
-            w4 = r0 - 2.0 * (r1 - r2 + r3) + r4
-            p0 = w0 * w0
-            p1 = w1 * w1
-            p2 = w2 * w2
-            p3 = w3 * w3
-            p4 = w4 * w4
-            # sum P^3 with P = W^2 / (sum W^2 + eps): one division per pixel
-            inv = 1.0 / (p0 + 2.0 * (p1 + p2 + p3) + p4 + eps)
-            s3 = (p0 * p0 * p0 + 2.0 * (p1 * p1 * p1 + p2 * p2 * p2 + p3 * p3 * p3)
-                  + p4 * p4 * p4) * (inv * inv * inv)
-            q = -0.5 * math.log2(s3 + eps)
-            if q < 0.0 or q > log2n:
-                q = 0.0
-            out[y, x] = q / log2n
-    return out
+def _entropy_rows(z, offsets, h, w, keep_map):  # pragma: no cover - compiled
+    """Entropy of every pixel for every direction of ``offsets`` (``(n_dir, 5, 2)``).
+
+    Returns the per-row sums ``(n_dir, h)`` and, with ``keep_map``, the
+    pixel-wise map ``(n_dir, h, w)`` (else an empty array).
+    """
+    nd = offsets.shape[0]
+    sums = np.zeros((nd, h))
+    maps = np.empty((nd, h, w) if keep_map else (0, 0, 0))
+    for d in range(nd):
+        # offsets[d, k] is the sample k steps from the first: d_(4-k)
+        y4, x4 = offsets[d, 0, 0], offsets[d, 0, 1]
+        y3, x3 = offsets[d, 1, 0], offsets[d, 1, 1]
+        y2, x2 = offsets[d, 2, 0], offsets[d, 2, 1]
+        y1, x1 = offsets[d, 3, 0], offsets[d, 3, 1]
+        for y in range(h):
+            s = 0.0
+            for x in range(w):
+                e = _pixel_entropy(z, y + 4, x + 4, y1, x1, y2, x2, y3, x3, y4, x4)
+                if keep_map:
+                    maps[d, y, x] = e
+                s += e
+            sums[d, y] = s
+    return sums, maps
 
 
 def aqi(image) -> float:
@@ -165,6 +180,7 @@ def aqi(image) -> float:
 
 def _aqi_of_gray(gray: np.ndarray) -> float:
     """AQI of a ``float64`` gray image on the 0-255 scale (no checks)."""
-    z = _padded(gray)
-    means = [float(_entropy(z, t, gray.shape).mean()) for t in DIRECTIONS]
+    offsets = np.array([window_offsets(t) for t in DIRECTIONS], dtype=np.int64)
+    sums, _ = _entropy_rows(_padded(gray), offsets, gray.shape[0], gray.shape[1], False)
+    means = sums.sum(axis=1) / gray.size
     return float(np.std(means, ddof=1))

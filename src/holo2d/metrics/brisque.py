@@ -39,12 +39,11 @@ def brisque_features(gray: np.ndarray) -> np.ndarray:
     im = gray
     for scale in (1, 2):
         structdis, _ = mscn(im, mode="constant")
-        whole = structdis.shape
-        alpha, std = (float(x[0]) for x in ggd_fit(block_moments(structdis, whole)))
+        moments = block_moments(structdis, structdis.shape, _SHIFTS)  # one block: the image
+        alpha, std = (float(x[0]) for x in ggd_fit(moments[0]))
         feats += [alpha, std ** 2]
-        for shift in _SHIFTS:
-            moments = block_moments(structdis, whole, shift)
-            a, lstd, rstd = (float(x[0]) for x in aggd_fit(moments))
+        for i in range(len(_SHIFTS)):
+            a, lstd, rstd = (float(x[0]) for x in aggd_fit(moments[i + 1]))
             const = np.sqrt(gamma(1.0 / a)) / np.sqrt(gamma(3.0 / a))
             mean = (rstd - lstd) * (gamma(2.0 / a) / gamma(1.0 / a)) * const
             feats += [a, mean, lstd ** 2, rstd ** 2]

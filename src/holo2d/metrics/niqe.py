@@ -22,15 +22,15 @@ def _block_features(structdis: np.ndarray, size: int) -> np.ndarray:
 
     Blocks are ``size`` x ``size``, in MATLAB ``blkproc`` (column-major) order.
     """
-    block = (size, size)
-    alpha, lstd, rstd = aggd_fit(block_moments(structdis, block))
+    moments = block_moments(structdis, (size, size), _SHIFTS)
+    alpha, lstd, rstd = aggd_fit(moments[0])
     feats = np.empty((alpha.shape[0], 18))
     with np.errstate(invalid="ignore"):
         k = np.sqrt(gamma(1.0 / alpha) / gamma(3.0 / alpha))
         feats[:, 0] = alpha
         feats[:, 1] = (lstd * k + rstd * k) / 2.0
-        for i, shift in enumerate(_SHIFTS):
-            alpha, lstd, rstd = aggd_fit(block_moments(structdis, block, shift))
+        for i in range(len(_SHIFTS)):
+            alpha, lstd, rstd = aggd_fit(moments[i + 1])
             k = np.sqrt(gamma(1.0 / alpha) / gamma(3.0 / alpha))
             betal, betar = lstd * k, rstd * k
             feats[:, 2 + 4 * i] = alpha

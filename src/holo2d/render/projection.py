@@ -74,8 +74,7 @@ def patch_centre_offset(lf: LightField, pov) -> tuple[float, float]:
     ``+pov`` for upright micro-images, ``-pov`` for inverted ones (read in
     the upright frame).
     """
-    px, py = float(pov[0]), float(pov[1])
-    return (-px, -py) if lf.camera.inverted else (px, py)
+    return lf.camera.patch_offset(pov)
 
 
 def _check_pov(lf, pov):
@@ -95,7 +94,7 @@ def _patch_array(lf, patch_size) -> np.ndarray:
     return np.ascontiguousarray(ps)
 
 
-@numba.njit(parallel=True, cache=True, fastmath=True)
+@numba.njit(parallel=True, cache=True)
 def _blend_kernel(image, centres, bounds, ps, ps_pix, xs, ys, grid_origin, grid_inv,
                   mu_x, mu_y, half_x, half_y, pov_x, pov_y, sign, aperture, radius, out, wsum,
                   var):

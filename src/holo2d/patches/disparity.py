@@ -1,0 +1,171 @@
+"""Disparity estimation from the similarity map (thesis §4.2.2.2).
+
+The 16 NCC series of a micro-image are merged into one *spatial similarity
+estimator* ``theta(k, l, q)``, their mean at every disparity ``q`` (Eq. 16),
+and the disparity is the position of its maximum (Eq. 17).
+
+Choices where the thesis is open (SPEC §5), tested in
+``tests/test_patches_disparity.py``:
+
+* **Inconsistent series.**  The thesis calls a series ``Sim(r, q)``
+  inconsistent when it "starts as a decreasing function and/or ends as an
+  increasing function" (§4.2.2.1).  Read on the whole series: it is
+  inconsistent when its maximum over its valid ``q`` lies at its first valid
+  ``q`` (it only decreases from its start: the centres correlate best, which
+  no holoscopic image can do) or at its last valid ``q`` (it is still rising
+  where the neighbour ends: the match lies beyond the search region, typically
+  a large template whose range stops before the true disparity).  A series
+  with fewer than 3 valid values cannot show a peak and is inconsistent too.
+  Reading the words locally (``Sim(1) < Sim(0)``) would reject about half of
+  the valid series of any textured scene, whose NCC far from the match
+  fluctuates at random.  Inconsistent series are left out of Eq. 16.
+* **Mean over valid lookups.**  Eq. 16 divides by 16; here the mean at ``q``
+  is over the consistent series that are valid at ``q`` (missing border
+  neighbours, flat templates and ``q`` beyond a neighbour are NaN, SPEC §3).
+  A micro-image without any consistent series falls back to the mean of all
+  its valid series, and one without any valid series has ``theta = NaN`` and
+  ``Disp = NaN`` (the optimisation, Eq. 18, then gives it its neighbours'
+  mean).
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+__all__ = ["inconsistent_series", "estimator", "disparity"]
+
+
+@numba.njit(cache=True)
+def _inconsistent_kernel(sim, out):  # pragma: no cover - compiled
+    N, Q = sim.shape
+    for n in range(N):
+        first = -1
+        last = -1
+        count = 0
+        peak = -1
+        best = -np.inf
+        for q in range(Q):
+            v = sim[n, q]
+            if v == v:                      # not NaN
+                if first < 0:
+                    first = q
+                last = q
+                count += 1
+                if v > best:
+                    best = v
+                    peak = q
+        out[n] = count < 3 or peak == first or peak == last
+
+
+@numba.njit(cache=True)
+def _mean_kernel(sim, keep, out):  # pragma: no cover - compiled
+    N, R, Q = sim.shape
+    for n in range(N):
+        for q in range(Q):
+            total = 0.0
+            count = 0
+            for r in range(R):
+                v = sim[n, r, q]
+                if keep[n, r] and v == v:
+                    total += v
+                    count += 1
+            out[n, q] = total / count if count > 0 else np.nan
+
+
+def inconsistent_series(sim: np.ndarray) -> np.ndarray:
+    """Which NCC series are inconsistent (thesis §4.2.2.1, the two cases).
+
+    Parameters
+    ----------
+    sim : (..., Q) array
+        NCC series over disparity ``q``, NaN where a lookup is not valid.
+
+    Returns
+    -------
+    (...) bool array
+        True where the series' maximum lies at its first or last valid ``q``
+        (the series "starts decreasing" or "ends increasing"), or where it has
+        fewer than 3 valid values (which includes all-NaN series).  Ties go to
+        the first maximum.
+
+    Examples
+    --------
+    >>> inconsistent_series(np.array([[0.1, 0.5, 0.2], [0.9, 0.5, 0.2], [0.1, 0.2, 0.3]]))
+    array([False,  True,  True])
+    """
+    sim = np.asarray(sim)
+    if not np.issubdtype(sim.dtype, np.floating):
+        sim = sim.astype(np.float64)
+    flat = np.ascontiguousarray(sim.reshape(-1, sim.shape[-1]))
+    out = np.empty(flat.shape[0], bool)
+    _inconsistent_kernel(flat, out)
+    return out.reshape(sim.shape[:-1])
+
+
+def estimator(sim: np.ndarray, drop_inconsistent: bool = True) -> np.ndarray:
+    """The spatial similarity estimator ``theta(k, l, q)`` of thesis Eq. 16.
+
+    ``theta(k, l, q) = mean_r Sim(k, l, r, q)`` over the lookups ``r`` that
+    are valid at ``q`` (and consistent, see :func:`inconsistent_series`).
+
+    Parameters
+    ----------
+    sim : (L, K, R, Q) array
+        The similarity map of :func:`holo2d.patches.similarity_map`.
+    drop_inconsistent : bool
+        Leave inconsistent series out (default).  ``False`` gives the plain
+        Eq. 16 mean over all valid lookups.
+
+    Returns
+    -------
+    (L, K, Q) float64 array
+        NCC-like values in ``[-1, 1]``; NaN where no lookup is valid at ``q``.
+
+    Examples
+    --------
+    >>> sim = np.array([[[[0.1, 0.5, 0.2], [0.3, 0.7, 0.0], [0.9, 0.5, 0.2]]]])
+    >>> estimator(sim)[0, 0].round(3)
+    array([0.2, 0.6, 0.1])
+    """
+    sim = np.asarray(sim)
+    if not np.issubdtype(sim.dtype, np.floating):
+        sim = sim.astype(np.float64)
+    *lead, R, Q = sim.shape
+    flat = np.ascontiguousarray(sim.reshape(-1, R, Q))
+    if drop_inconsistent:
+        keep = ~inconsistent_series(flat)
+        # micro-images with no consistent series fall back to all valid ones
+        keep |= ~keep.any(axis=-1, keepdims=True)
+    else:
+        keep = np.ones(flat.shape[:2], bool)
+    out = np.empty((flat.shape[0], Q), np.float64)
+    _mean_kernel(flat, keep, out)
+    return out.reshape(tuple(lead) + (Q,))
+
+
+def disparity(theta: np.ndarray) -> np.ndarray:
+    """The disparity matrix ``Disp(k, l)`` of thesis Eq. 17.
+
+    ``Disp(k, l) = pos(theta(k, l, q), max theta(k, l, q))``: the disparity
+    ``q`` (in samples) where the estimator is largest; the first such ``q`` on
+    ties.
+
+    Parameters
+    ----------
+    theta : (L, K, Q) array
+        The estimator of :func:`estimator`.
+
+    Returns
+    -------
+    (L, K) float64 array
+        Whole numbers of samples; NaN where ``theta`` is all NaN.
+
+    Examples
+    --------
+    >>> disparity(np.array([[[0.2, 0.6, 0.1], [np.nan, np.nan, np.nan]]]))
+    array([[ 1., nan]])
+    """
+    theta = np.asarray(theta, dtype=np.float64)
+    ok = np.isfinite(theta).any(axis=-1)
+    pos = np.argmax(np.where(np.isfinite(theta), theta, -np.inf), axis=-1)
+    return np.where(ok, pos.astype(np.float64), np.nan)
