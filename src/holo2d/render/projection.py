@@ -96,8 +96,8 @@ def _patch_array(lf, patch_size) -> np.ndarray:
 
 @numba.njit(parallel=True, cache=True)
 def _blend_kernel(image, centres, bounds, ps, ps_pix, xs, ys, grid_origin, grid_inv,
-                  mu_x, mu_y, half_x, half_y, pov_x, pov_y, sign, aperture, radius, out, wsum,
-                  var):
+                  mu_x, mu_y, half_x, half_y, pov_x, pov_y, sign, aperture, reach_k, reach_l,
+                  out, wsum, var):
     H, W, C = image.shape
     L, K = ps.shape
     per_pixel = ps_pix.shape[0] > 0
@@ -112,16 +112,19 @@ def _blend_kernel(image, centres, bounds, ps, ps_pix, xs, ys, grid_origin, grid_
             # approximate grid index of X: inverse of c = origin + A @ (k, l)
             dx = X - grid_origin[0]
             dy = Y - grid_origin[1]
-            k_c = int(math.floor(grid_inv[0, 0] * dx + grid_inv[0, 1] * dy + 0.5))
-            l_c = int(math.floor(grid_inv[1, 0] * dx + grid_inv[1, 1] * dy + 0.5))
+            kf = grid_inv[0, 0] * dx + grid_inv[0, 1] * dy
+            lf_ = grid_inv[1, 0] * dx + grid_inv[1, 1] * dy
             acc0 = 0.0
             acc1 = 0.0
             acc2 = 0.0
             sq = 0.0
             wt = 0.0
             p_pix = ps_pix[i, j] if per_pixel else 0.0
-            for l in range(max(0, l_c - radius), min(L, l_c + radius + 1)):
-                for k in range(max(0, k_c - radius - 1), min(K, k_c + radius + 2)):
+            # only micro-images within the Gaussian's reach (3 sigma = 3 aperture pitches)
+            for l in range(max(0, int(math.ceil(lf_ - reach_l))),
+                           min(L, int(math.floor(lf_ + reach_l)) + 1)):
+                for k in range(max(0, int(math.ceil(kf - reach_k))),
+                               min(K, int(math.floor(kf + reach_k)) + 1)):
                     p = p_pix if per_pixel else ps[l, k]
                     cx = centres[l, k, 0]
                     cy = centres[l, k, 1]
@@ -263,7 +266,14 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
     mu_x, mu_y = lf.camera.mu
     ox, oy = patch_centre_offset(lf, pov)
     sign = -1.0 if lf.camera.inverted else 1.0
-    radius = int(math.ceil(_TRUNCATE * aperture)) + 1
+    # reach in grid units: |X - c_k| <= 3 sigma mu / PS = 3 aperture mu, plus slack for
+    # the hex row shift and the rotation of the affine index estimate
+    reach_l = _TRUNCATE * aperture * max(mu_x, mu_y) / lf.camera.pitch_y + 0.05
+    reach_k = _TRUNCATE * aperture * max(mu_x, mu_y) / lf.camera.pitch_x + 0.05
+    if lf.camera.grid == "hex":
+        reach_k += 0.5
+        reach_l += 0.5
+    reach_k += abs(math.sin(math.radians(lf.camera.rotation))) * reach_l
     C = image.shape[-1]
     out = np.zeros(shape + (C,), np.float32)
     wsum = np.zeros(shape, np.float32)
@@ -271,7 +281,7 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
     _blend_kernel(image, np.ascontiguousarray(lf.centres), np.ascontiguousarray(lf.bounds), ps,
                   ps_pix, xs, ys, origin, Ainv, float(mu_x), float(mu_y),
                   lf.camera.pitch_x / 2, lf.camera.pitch_y / 2, float(ox), float(oy), sign,
-                  aperture, radius, out, wsum, var)
+                  aperture, reach_k, reach_l, out, wsum, var)
     result = out[..., 0] if lf.image.ndim == 2 else out
     if not (return_weights or return_variance):
         return result
