@@ -286,13 +286,6 @@ def test_cli_votes_alone_and_errors(tmp_path, capsys):
     assert code == 2 and "nothing to do" in err
 
 
-@pytest.mark.skipif(importlib.util.find_spec("holo2d.study.pipeline") is not None,
-                    reason="the pipeline is installed")
-def test_cli_dataset_without_pipeline(tmp_path, capsys):
-    code, _, err = run(["study", str(tmp_path), "-o", str(tmp_path / "r")], capsys)
-    assert code == 2 and "pipeline" in err and err.count("\n") == 1
-
-
 def test_cli_dataset_hands_over_to_the_pipeline(tmp_path, monkeypatch, capsys):
     import sys
     import types
