@@ -130,3 +130,12 @@ def test_python_dash_m(tmp_path):
     import sys
     r = subprocess.run([sys.executable, "-m", "holo2d", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "extract" in r.stdout
+
+
+def test_option_a_method_does_not_take_is_refused(cli, raw, tmp_path, capsys):
+    out = tmp_path / "o.png"
+    assert cli(["extract", raw, "-o", out, "--pitch", 15, "--method", "sspbe", "--patch", 4,
+                "--bayer", "RGGB"]) == 2
+    _one_line_error(capsys, "method 'sspbe' does not take the option 'bayer'; "
+                            "drop it or choose a method that does")
+    assert not out.exists()

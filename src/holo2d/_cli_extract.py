@@ -94,6 +94,8 @@ def _output_name(out: Path, tag: str) -> Path:
 @click.option("--pov", default="0,0", show_default=True, help="X,Y point of view in samples.")
 @click.option("--patch", help="Patch size M, or START:STOP:STEP for a focal stack.")
 @click.option("--aperture", type=float, default=None, help="Blending aperture (sigma / PS).")
+@click.option("--bayer", type=click.Choice(["RGGB", "BGGR", "GRBG", "GBRG"]),
+              help="RAW is a Bayer mosaic with this pattern (dbe demosaics in the projection).")
 @click.option("--height", type=int, default=1080, show_default=True, help="Output height.")
 @click.option("--fit", type=click.Choice(["crop", "pad", "none"]), default="crop",
               show_default=True, help="Meet the holoscopic aspect by cutting or black bars.")
@@ -110,7 +112,7 @@ def _output_name(out: Path, tag: str) -> Path:
               help="Save the camera used (detected or given) as TOML.")
 @common_options
 def extract(raw, out, method, camera, pitch, pitch_x, pitch_y, offset, rotation, grid,
-            inverted, rotate180, crop, pov, patch, aperture, height, fit, bits, patch_map,
+            inverted, rotate180, crop, pov, patch, aperture, bayer, height, fit, bits, patch_map,
             stereo, side_by_side, anaglyph, views, view_step, save_camera):
     """Extract 2D image(s) from a holoscopic image RAW.
 
@@ -153,6 +155,8 @@ def extract(raw, out, method, camera, pitch, pitch_x, pitch_y, offset, rotation,
     options = {}
     if aperture is not None:
         options["aperture"] = aperture
+    if bayer is not None:
+        options["bayer"] = bayer
 
     image = api.read(raw)
     cam = _camera_from_options(opts)

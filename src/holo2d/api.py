@@ -103,6 +103,13 @@ def render(lf: LightField, method: str = "dapbe", *, pov=(0.0, 0.0), patch=None,
         params["patch"] = float(patch)
     elif patch is not None:
         raise InputError(f"method '{method}' chooses its own patch sizes; drop --patch")
+    import inspect
+    accepted = inspect.signature(m.func).parameters
+    if not any(p.kind is inspect.Parameter.VAR_KEYWORD for p in accepted.values()):
+        for key in params:
+            if key not in accepted:
+                raise InputError(f"method '{method}' does not take the option '{key}'; "
+                                 f"drop it or choose a method that does")
     pov = (float(pov[0]), float(pov[1]))
     pmap = None
     if m.has_patch_map and patch_map:
