@@ -1,0 +1,1278 @@
+"""Automatic detection of the micro-image structure (calibration).
+
+``calibrate(raw)`` estimates the :class:`~holo2d.camera.Camera` of a raw
+holoscopic image from the image alone, or from a white (flat-field) image:
+the pitch in x and y to a small fraction of a pixel, the grid offset and
+rotation, square or hexagonal grid, the window of complete micro-images
+(``crop``) and whether the micro-images are inverted.  This is the first
+future-work item of the thesis (§7.2.1); §6.1.1 shows what imperfect
+geometry does to an extraction.
+
+The trap
+--------
+The periodogram (or autocorrelation) of a raw image shows *two* lattices
+with the same directions: the lens grid, pitch ``p``, and the distance at
+which the *content* repeats, ``p + M`` for inverted and ``p - M`` for
+upright micro-images (``M`` the patch size of SPEC §3, which changes with
+depth).  With dark borders or strong vignetting the lens grid dominates; on
+images without them (Raytrix, integral images on a black background) the
+content repeat dominates and is *not* the pitch.  So the lens grid is
+measured on what the lenses themselves leave in the image, and the content
+repeat only gives the lattice directions, a cross-check, and the sign of the
+disparity (the inversion).
+
+Method
+------
+1. **Dominant lattice.**  Peaks of the whitened Welch power spectrum
+   (:func:`skimage.feature.peak_local_max`) give the directions and the grid
+   type (peaks 90 or 60 degrees apart) and a coarse period, lens or content.
+   The image is block-averaged to about 14 samples per micro-image; the
+   lattice direction is refined on the angular profile of its spectrum.
+2. **Cut map** (:func:`_cut_map`).  Content repeats from one micro-image to
+   the next except within ``M`` of a lens boundary, where a micro-image shows
+   what its neighbour cannot.  For every pixel the best match over a range of
+   lags along a lattice direction (0.6-1.5 times the dominant period, so each
+   depth finds its own) leaves a residual that falls to zero just after each
+   lens boundary and rises from zero just before the next one; the positive
+   parts of those two derivatives mark the boundaries themselves, whatever
+   the content and the depth.
+3. **Lens scale.**  Projected on each lattice direction, the cut map is a
+   comb at the lens period; a harmonic-sum score over candidate periods of
+   0.62-1.65 times the dominant one picks it.  When the cut map is ambiguous
+   (strong vignetting or dark borders hide the cuts) the score of the
+   intensity and of the content-cancelled vignetting is added.
+4. **Refinement.**  Each harmonic of the lens lattice along each direction
+   is located as the peak of the Hann-windowed 2D Fourier transform of a
+   lens-locked feature: the directional gradient magnitude inside the
+   boundary strips of the cut map (the sharp cut between micro-images),
+   and, where the dominant lattice is the lens lattice, the log intensity
+   (borders, vignetting, white image).  A robust weighted mean over the
+   harmonics and a least-squares fit of the reciprocal basis give pitch and
+   rotation; the phases of the fundamentals give the offset.
+5. **Inversion.**  The cross-power spectra of neighbouring micro-images (the
+   mean micro-image divided out) are summed; the peak is the content shift
+   ``M`` between neighbours, forward (positive) for inverted micro-images.
+6. **Crop.**  The window of complete micro-images
+   (:func:`holo2d.preprocess.complete_window`).
+
+The camera returned uses float centres (SPEC §2): pitch, offset and rotation
+are not rounded; :func:`holo2d.camera.light_field` resamples the complete
+micro-images once on that grid.  Coordinates follow SPEC §1 (continuous,
+pixel centres at ``i + 0.5``).
+"""
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import click
+import numpy as np
+import scipy.fft as sfft
+from scipy import ndimage as ndi
+from skimage.feature import peak_local_max
+
+from holo2d._cli_common import common_options
+from holo2d.camera import Camera
+from holo2d.errors import InputError
+
+__all__ = ["Calibration", "calibrate", "calibrate_command"]
+
+log = logging.getLogger("holo2d.calibrate")
+
+#: smallest micro-image pitch looked for (px)
+MIN_PITCH = 5.0
+#: smallest image side (px)
+MIN_SIDE = 48
+#: samples per micro-image of the block-averaged image of the coarse stages
+_SAMPLES = 14.0
+#: pixel budget of the refinement stage (larger images are block-averaged)
+_PIXELS = 3.0e6
+#: micro-images in the window of the cut map (the whole image when it has fewer)
+_CUT_CELLS = 4000
+#: lags of the cut map, in units of the dominant period
+_LAG_RANGE = (0.6, 1.5)
+#: lens pitch / dominant period scanned by the lens-scale search
+_SCALE_RANGE = (0.62, 1.65)
+#: whitened log power a lattice peak needs to count as micro-lens structure
+_PEAK_MIN = 4.0
+#: offset of the log intensity, relative to the mean
+_LOG_EPS = 0.05
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The result of :func:`calibrate`.
+
+    Attributes
+    ----------
+    camera : Camera
+        The detected geometry; ``crop`` is the window of complete
+        micro-images and the offset refers to the cropped image (SPEC §2).
+    confidence : float
+        In [0, 1]: how clearly the image shows the lens grid and how well the
+        independent estimates agree.  Below about 0.3, check the result
+        (e.g. with ``holo2d extract --verbose``) or give the geometry.
+    diagnostics : dict
+        Intermediate results (JSON-able): the dominant (content-repeat)
+        lattice, the lens-scale search, the refinement, the disparity
+        between neighbours, timings.
+    """
+
+    camera: Camera
+    confidence: float
+    diagnostics: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """The SPEC §2 camera keys plus ``confidence`` (``holo2d calibrate --json``)."""
+        d = self.camera.to_dict()
+        d["confidence"] = round(float(self.confidence), 4)
+        return d
+
+
+# ============================================================================ input
+def _check(image, what="image") -> np.ndarray:
+    """The image as an (H, W) or (H, W, 3) real array, or InputError."""
+    a = np.asarray(image)
+    if a.ndim == 3 and a.shape[2] in (2, 4):  # gray + alpha, RGBA
+        a = a[..., :-1]
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[..., 0]
+    if a.ndim not in (2, 3) or (a.ndim == 3 and a.shape[2] != 3):
+        raise InputError(f"{what} of shape {a.shape} is neither gray (H, W) nor RGB (H, W, 3)")
+    if a.dtype == bool:
+        a = a.astype(np.float32)
+    if not np.issubdtype(a.dtype, np.integer) and not np.issubdtype(a.dtype, np.floating):
+        raise InputError(f"{what} must hold real numbers, got dtype {a.dtype}")
+    h, w = a.shape[:2]
+    if min(h, w) < MIN_SIDE:
+        raise InputError(f"{what} is only {w}x{h} px: too small to show a micro-lens grid "
+                         f"(calibration needs at least {MIN_SIDE} px per side and several micro-images)")
+    return a
+
+
+def _block_gray(a: np.ndarray, b: int) -> np.ndarray:
+    """Gray image block-averaged by ``b`` (float32), fast on large RGB arrays.
+
+    Block ``(i, j)`` covers pixels ``[b i, b i + b) x [b j, b j + b)``, so a
+    continuous position in the result is ``1 / b`` times the position in
+    the input.
+    """
+    h, w = a.shape[:2]
+    c = 1 if a.ndim == 2 else a.shape[2]
+    hh, ww = h // b, w // b
+    if a.dtype != np.float32:
+        a = a[:hh * b, :ww * b].astype(np.float32)
+    a = np.ascontiguousarray(a[:hh * b])
+    rows = a.reshape(hh, b, w * c).sum(axis=1) if b > 1 else a.reshape(hh, w * c)
+    rows = rows[:, :ww * b * c].reshape(hh, ww, b * c)
+    return rows @ np.full(b * c, 1.0 / (b * b * c), np.float32)
+
+
+def _log(s: np.ndarray) -> np.ndarray:
+    """Log intensity: vignetting and content add instead of multiplying."""
+    return np.log(s + np.float32(_LOG_EPS * max(float(s.mean()), 1e-6)))
+
+
+# =================================================================== lattice algebra
+# A lattice is a 2 x 2 basis ``A`` (columns: real-space vectors, px); its
+# reciprocal basis is ``B = inv(A).T`` (columns, cycles/px), a_i . b_j = delta_ij.
+
+def _lattice(px, py, rot, grid) -> np.ndarray:
+    """The basis of SPEC §2: ``R(rot) (px, 0)`` and ``R(rot) (0 or px / 2, py)``."""
+    t = math.radians(rot)
+    R = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+    return R @ np.array([[px, px / 2 if grid == "hex" else 0.0], [0.0, py]])
+
+
+def _recip(A: np.ndarray) -> np.ndarray:
+    return np.linalg.inv(A).T
+
+
+def _reduce(A: np.ndarray) -> np.ndarray:
+    """Lagrange-Gauss reduction: the shortest basis of the lattice of ``A``."""
+    u, v = A[:, 0].copy(), A[:, 1].copy()
+    for _ in range(64):
+        if u @ u > v @ v:
+            u, v = v, u
+        m = round(float(u @ v) / float(u @ u))
+        if m == 0:
+            break
+        v = v - m * u
+    return np.column_stack([u, v])
+
+
+def _first_shell(B: np.ndarray, tol=1.12):
+    """Integer coordinates of the shortest reciprocal vectors (one of each +- pair)."""
+    out = []
+    for n1 in range(-2, 3):
+        for n2 in range(-2, 3):
+            if (n1, n2) > (0, 0):
+                out.append(((n1, n2), float(np.hypot(*(B @ (n1, n2))))))
+    shortest = min(n for _, n in out)
+    return [k for k, n in out if n <= tol * shortest]
+
+
+def _canonical(A: np.ndarray, grid: str) -> np.ndarray:
+    """The basis in the form of SPEC §2 (row vector nearest the x-axis first)."""
+    R = _reduce(A)
+    u, v = R[:, 0], R[:, 1]
+    cands = [u, v, u + v, u - v]
+    if grid == "square":
+        short = [u, v]
+    else:
+        shortest = min(np.linalg.norm(c) for c in cands)
+        short = [c for c in cands if np.linalg.norm(c) <= 1.2 * shortest]
+    short = [c if c[0] > 0 or (c[0] == 0 and c[1] > 0) else -c for c in short]
+    row = min(short, key=lambda c: abs(math.atan2(c[1], c[0])))
+    perp = np.array([-row[1], row[0]])
+    others = [c for c in cands if abs(c @ perp) > 1e-9 * (row @ row)]
+    sec = min(others, key=np.linalg.norm)
+    if sec @ perp < 0:
+        sec = -sec
+    if grid == "hex" and sec @ row < 0:
+        sec = sec + row          # odd rows shifted by +p_x / 2
+    return np.column_stack([row, sec])
+
+
+def _camera_params(A: np.ndarray, grid: str):
+    """``(pitch_x, pitch_y, rotation_deg)`` of a canonical basis.
+
+    The rotation is the mean of the row vector's angle and the second
+    vector's (weighted by their lengths), so a small shear of the measured
+    lattice splits evenly.
+    """
+    row, sec = A[:, 0], A[:, 1]
+    t1 = math.atan2(row[1], row[0])
+    px = float(np.linalg.norm(row))
+    rinv = np.array([[math.cos(t1), math.sin(t1)], [-math.sin(t1), math.cos(t1)]])
+    local = rinv @ sec
+    py = float(local[1])
+    nominal = math.atan2(py, px / 2 if grid == "hex" else 0.0)
+    t2 = math.atan2(sec[1], sec[0]) - nominal
+    dt = (t2 - t1 + math.pi) % (2 * math.pi) - math.pi
+    theta = t1 + dt * py / (px + py)
+    return px, py, math.degrees(theta)
+
+
+def _directions(A: np.ndarray, grid: str):
+    """Neighbour vectors of a canonical basis: 2 (square) or 3 (hex)."""
+    dirs = [A[:, 0], A[:, 1]]
+    if grid == "hex":
+        dirs.append(A[:, 1] - A[:, 0])
+    return dirs
+
+
+def _parallel(B: np.ndarray, v: np.ndarray):
+    """The shortest reciprocal vector (nearly) parallel to ``v``, and its coordinates.
+
+    Projected on a neighbour direction ``v``, any lattice-periodic pattern
+    repeats with period ``1 / |g|`` for this ``g`` (``|v|`` on square grids,
+    ``|v| / 2`` on hexagonal ones).
+    """
+    best = None
+    nv = float(np.linalg.norm(v))
+    for m1 in range(-3, 4):
+        for m2 in range(-3, 4):
+            g = B @ np.array([m1, m2], float)
+            ng = float(np.linalg.norm(g))
+            if ng == 0 or g @ v <= 0 or abs(g[0] * v[1] - g[1] * v[0]) > 0.05 * ng * nv:
+                continue
+            if best is None or ng < best[2] - 1e-12:
+                best = (g, (m1, m2), ng)
+    return best[0], best[1]
+
+
+def _fit_basis(vectors) -> np.ndarray:
+    """Least-squares reciprocal basis from ``[(g, (n1, n2), weight), ...]``."""
+    rows, rhs, wts = [], [], []
+    for g, n, wt in vectors:
+        for axis in (0, 1):
+            row = np.zeros(4)
+            row[2 * axis:2 * axis + 2] = n
+            rows.append(row)
+            rhs.append(g[axis])
+            wts.append(math.sqrt(wt))
+    w = np.array(wts)
+    sol, *_ = np.linalg.lstsq(np.array(rows) * w[:, None], np.array(rhs) * w, rcond=None)
+    return sol.reshape(2, 2)
+
+
+def _regular(B: np.ndarray, grid: str, angle: float | None = None) -> np.ndarray:
+    """The regular lattice (square, or hex with ``p_y = p_x sqrt(3) / 2``) nearest B.
+
+    The rotation comes from the directions of the first-shell vectors (or
+    from ``angle``, the direction in degrees of B's first column) and the
+    scale from their mean length: the content repeat of a scene with several
+    depths has the lens grid's directions but another scale per direction.
+    """
+    A = _canonical(_recip(B), grid)
+    Bc = _recip(A)
+    k = math.sqrt(3) / 2 if grid == "hex" else 1.0
+    B0 = _recip(_lattice(1.0, k, 0.0, grid))
+
+    def deviation(g, n):
+        g0 = B0 @ np.asarray(n, float)
+        d = math.atan2(g[1], g[0]) - math.atan2(g0[1], g0[0])
+        return (d + math.pi / 2) % math.pi - math.pi / 2
+
+    shell = _first_shell(Bc)
+    rot = float(np.mean([deviation(Bc @ np.asarray(n, float), n) for n in shell]))
+    scale = float(np.mean([np.linalg.norm(Bc @ np.asarray(n, float)) / np.linalg.norm(B0 @ np.asarray(n, float))
+                           for n in shell]))
+    if angle is not None:
+        n1 = np.round(np.linalg.solve(Bc, B[:, 0]))
+        rot = deviation(np.array([math.cos(math.radians(angle)), math.sin(math.radians(angle))]), n1)
+    return _recip(_lattice(1.0 / scale, k / scale, math.degrees(rot), grid))
+
+
+# =========================================================================== spectra
+def _whitened_log_power(P: np.ndarray, sigma: float) -> np.ndarray:
+    """Log power minus its local (Gaussian) mean: lattice peaks stand out of the 1/f background."""
+    L = np.log(P + P.mean() * 1e-9 + 1e-30).astype(np.float32)
+    return L - ndi.gaussian_filter(L, sigma, mode="wrap", truncate=3.0)
+
+
+def _welch(a: np.ndarray, T: int) -> np.ndarray:
+    """Mean power spectrum (fftshifted, T x T) of up to 3 x 3 Hann-windowed tiles."""
+    h, w = a.shape[:2]
+    ys = np.unique(np.linspace(0, h - T, max(1, min(3, h // T))).astype(int))
+    xs = np.unique(np.linspace(0, w - T, max(1, min(3, w // T))).astype(int))
+    win = np.hanning(T).astype(np.float32)
+    win2 = np.outer(win, win)
+    P = np.zeros((T, T), np.float64)
+    for y in ys:
+        for x in xs:
+            t = _block_gray(a[y:y + T, x:x + T], 1)
+            P += np.abs(sfft.fft2((t - t.mean()) * win2, workers=-1)) ** 2
+    return np.fft.fftshift(P)
+
+
+def _spectrum(a: np.ndarray) -> np.ndarray:
+    """Whitened log power (unshifted) of the Hann-windowed, mean-free image."""
+    h, w = a.shape
+    win = np.outer(np.hanning(h), np.hanning(w)).astype(np.float32)
+    P = np.abs(sfft.fft2((a - a.mean()) * win, workers=-1)) ** 2
+    return _whitened_log_power(P, max(2.0, min(h, w) / 64))
+
+
+def _subpixel(c: np.ndarray, iy: int, ix: int):
+    """Parabolic sub-sample offsets (dy, dx) of the maximum of c at (iy, ix)."""
+    def para(a, b, d):
+        den = a - 2 * b + d
+        return 0.0 if not np.isfinite(den) or den >= 0 else float(np.clip(0.5 * (a - d) / den, -0.5, 0.5))
+    h, w = c.shape
+    dy = para(c[iy - 1, ix], c[iy, ix], c[iy + 1, ix]) if 0 < iy < h - 1 else 0.0
+    dx = para(c[iy, ix - 1], c[iy, ix], c[iy, ix + 1]) if 0 < ix < w - 1 else 0.0
+    return dy, dx
+
+
+def _refine_peak(Lw: np.ndarray, g: np.ndarray, rel: float) -> np.ndarray:
+    """Strongest peak of a whitened (unshifted) spectrum within ``rel * |g|`` of g."""
+    h, w = Lw.shape
+    fx, fy = g[0] * w, g[1] * h
+    r = max(1.5, rel * math.hypot(fx, fy))
+    ri = int(math.ceil(r))
+    ys = np.arange(int(round(fy)) - ri, int(round(fy)) + ri + 1)
+    xs = np.arange(int(round(fx)) - ri, int(round(fx)) + ri + 1)
+    sub = Lw[ys[:, None] % h, xs[None, :] % w]
+    yy, xx = np.meshgrid(ys, xs, indexing="ij")
+    sub = np.where(np.hypot(yy - fy, xx - fx) <= r, sub, -np.inf)
+    iy, ix = np.unravel_index(np.argmax(sub), sub.shape)
+    dy, dx = _subpixel(sub, iy, ix)
+    return np.array([(xs[ix] + dx) / w, (ys[iy] + dy) / h])
+
+
+def _refine_basis(Lw: np.ndarray, B: np.ndarray, rel: float) -> np.ndarray:
+    """Least-squares reciprocal basis from the first-shell peaks of Lw found near B's."""
+    vecs = [(_refine_peak(Lw, B @ np.asarray(n, float), rel), n, 1.0) for n in _first_shell(B)]
+    return _fit_basis(vecs)
+
+
+def _lattice_angle(Lw: np.ndarray, phi0: float, grid: str, fmin: float, span=4.0, step=0.02) -> float:
+    """Direction (degrees) of a lattice from the angular profile of its spectrum.
+
+    Every harmonic of every lattice sharing the grid's directions (the lens
+    grid and the content repeat at each depth) lies on the lines through the
+    origin along the reciprocal directions, so the whitened spectrum summed
+    along a ray out to the Nyquist frequency peaks there, with an angular
+    resolution of one bin at the largest radius.  ``phi0`` is the coarse
+    direction of one reciprocal vector; the grid's other directions (every
+    90 or 60 degrees, and the second shell between them) are summed with it.
+    """
+    h, w = Lw.shape
+    pos = np.maximum(Lw - 1.0, 0.0)
+    radii = np.arange(fmin, 0.48, 0.5 / max(h, w))
+    if grid == "square":
+        offs, wts = (0.0, 90.0, 45.0, 135.0), (1.0, 1.0, 0.5, 0.5)
+    else:
+        offs, wts = tuple(30.0 * k for k in range(6)), (1.0, 0.5) * 3
+    thetas = np.arange(phi0 - span, phi0 + span + step / 2, step)
+    score = np.zeros_like(thetas)
+    for off, wt in zip(offs, wts):
+        t = np.radians(thetas + off)[:, None]
+        coords = [radii[None, :] * np.sin(t) * h, radii[None, :] * np.cos(t) * w]
+        score += wt * ndi.map_coordinates(pos, coords, order=1, mode="grid-wrap").sum(axis=1)
+    i = int(np.argmax(score))
+    return float(thetas[i] + _subpixel(score[None, :], 0, i)[1] * step)
+
+
+# ================================================================ 1. dominant lattice
+def _dominant_lattice(a: np.ndarray):
+    """The strongest lattice of the image: (basis A, grid, peak strength).
+
+    The strongest peak of the whitened Welch spectrum (or its fundamental, if
+    a peak sits at a half or a third of it) fixes a direction; the peaks at
+    +-60 degrees (hexagonal) or +-90 degrees (square) with a similar radius
+    decide the grid.  The result is the regular lattice of the mean radius
+    and direction of those first-shell peaks (scenes with several depths
+    repeat at several scales along the same directions).
+    """
+    h, w = a.shape[:2]
+    T = min(1024 if h * w < 8e6 else 512, h, w) // 2 * 2
+    Lw = _whitened_log_power(_welch(a, T), max(2.0, T / 48))
+    c = T // 2
+    yy, xx = np.mgrid[-c:T - c, -c:T - c]
+    r = np.hypot(yy, xx)
+    mask = (r < 5.0) | (r > T / MIN_PITCH) | (yy < 0) | ((yy == 0) & (xx <= 0))
+    Lw[mask] = Lw[~mask].min()
+    pk = peak_local_max(Lw, min_distance=1, num_peaks=60, exclude_border=False)
+    if len(pk) == 0:
+        raise InputError("no micro-lens grid found in the image (no periodic structure at all); "
+                         "give the geometry with --pitch or --camera")
+    vals = Lw[pk[:, 0], pk[:, 1]]
+    fx, fy = (pk[:, 1] - c) / T, (pk[:, 0] - c) / T
+    rad = np.hypot(fx, fy)
+    ang = np.degrees(np.arctan2(fy, fx)) % 180.0
+
+    def around(a0, r0, dang, rlo, rhi):
+        d = np.abs((ang - a0 + 90.0) % 180.0 - 90.0)
+        return np.flatnonzero((d <= dang) & (rad >= rlo * r0) & (rad <= rhi * r0))
+
+    def lattice_at(j1):
+        """(score, grid, members) of the lattice through peak j1 (or its fundamental)."""
+        for k in (3, 2):  # the peak may be a harmonic
+            sub = around(ang[j1], rad[j1] / k, 4.0, 0.94, 1.06)
+            if len(sub) and vals[sub].max() > max(_PEAK_MIN, 0.5 * vals[j1]):
+                j1 = int(sub[np.argmax(vals[sub])])
+                break
+        a1, r1 = float(ang[j1]), float(rad[j1])
+        best = None
+        for grid, offsets in (("square", (90.0,)), ("hex", (60.0, 120.0))):
+            tot, mem = 0.0, [(j1, 0.0)]
+            for off in offsets:
+                sub = around(a1 + off, r1, 8.0, 0.7, 1.43)
+                if len(sub):
+                    j = int(sub[np.argmax(vals[sub])])
+                    tot += float(vals[j])
+                    mem.append((j, off))
+            ev = tot / len(offsets)
+            if best is None or ev > best[0]:
+                best = (ev, grid, mem)
+        # a lattice repeats: its second harmonic is a peak too
+        sub = around(a1, 2 * r1, 3.0, 0.96, 1.04)
+        harm = float(vals[sub].max()) if len(sub) else 0.0
+        return float(vals[j1]) + best[0] + 0.5 * harm, best[1], best[2], a1
+
+    cands = [lattice_at(int(j)) for j in np.argsort(vals)[::-1][:6]]
+    _, grid, mem, a1 = max(cands, key=lambda c: c[0])
+    if len(mem) < 2:
+        raise InputError("no micro-lens grid found in the image (it is periodic in one direction "
+                         "only); give the geometry with --pitch or --camera")
+    wts = np.array([max(float(vals[j]), 1e-3) for j, _ in mem])
+    dev = np.array([((ang[j] - off - a1 + 90.0) % 180.0) - 90.0 for j, off in mem])
+    phi = math.radians(a1 + float(np.average(dev, weights=wts)))
+    rr = float(np.average([rad[j] for j, _ in mem], weights=wts))
+    offs = (0.0, math.pi / 2) if grid == "square" else (0.0, math.pi / 3)
+    B = np.column_stack([rr * np.array([math.cos(phi + o), math.sin(phi + o)]) for o in offs])
+    strength = float(min(vals[j] for j, _ in mem))
+    return _recip(B), grid, strength
+
+
+# ====================================================================== 2. cut map
+def _invalidate(r: np.ndarray, bottom: int, top: int, right: int, left: int, value=np.inf) -> None:
+    """Set margins of r (px per side) to ``value`` (+inf: no residual there)."""
+    h, w = r.shape
+    if bottom:
+        r[h - bottom:] = value
+    if top:
+        r[:top] = value
+    if right:
+        r[:, w - right:] = value
+    if left:
+        r[:, :left] = value
+
+
+def _cut_map(ell: np.ndarray, v: np.ndarray, lag_range=_LAG_RANGE, smooth: int = 3, vignetting: bool = True):
+    """Where the content stops repeating along direction ``v``: the lens boundaries.
+
+    Parameters
+    ----------
+    ell : (H, W) float32 array
+        Log intensity (block-averaged).
+    v : (2,) array
+        A neighbour vector of the dominant lattice (x, y), px.
+
+    Returns
+    -------
+    E : (H, W) float32 array
+        Large on the lens boundaries facing ``v`` (the cut map).
+    V : (H, W) float32 array or None
+        The signed log-intensity difference at the best match: content
+        cancels, vignetting (``log w(u + M) - log w(u)``) remains (None
+        unless ``vignetting``).
+
+    Notes
+    -----
+    For every integer lag ``L`` along ``v`` over ``lag_range * |v|``, the
+    signed differences ``d_L(x) = ell(x + L) - ell(x)`` of two consecutive
+    lags bracket a sub-pixel match where their signs differ; the residual of
+    the interval ``[L, L + 1]`` is ``min(|d_L|, |d_L+1|)`` where they agree
+    and 0 where they do not.  Box-smoothed, its minimum over the lags is the
+    forward residual ``r+`` (small where the content of ``x`` is seen again
+    one micro-image on) and, seen from ``x + L``, the backward one ``r-``.
+    Crossing a lens boundary along ``v``, ``r+`` falls (the pixels just
+    before it show content the next micro-image cannot) and ``r-`` rises
+    (the pixels just after it show content the previous one could not), so
+    ``E = max(0, -dr+/dv) + max(0, dr-/dv)`` peaks on the boundary itself,
+    whichever side holds the content.
+    """
+    h, w = ell.shape
+    n = float(np.hypot(*v))
+    u = np.asarray(v, float) / n
+    lags = []
+    for L in range(math.floor(lag_range[0] * n), math.ceil(lag_range[1] * n) + 2):
+        lag = (int(round(L * u[1])), int(round(L * u[0])))
+        if abs(lag[0]) < h // 2 and abs(lag[1]) < w // 2 and lag != (0, 0) and lag not in lags:
+            lags.append(lag)
+    fwd = np.full((h, w), np.inf, np.float32)
+    bwd = np.full((h, w), np.inf, np.float32)
+    vig = np.zeros((h, w), np.float32) if vignetting else None
+    for (dy0, dx0), (dy, dx) in zip(lags[:-1], lags[1:]):
+        # the pixels that both lags keep inside the image: a rectangle
+        y0, y1 = max(0, -dy0, -dy), h - max(0, dy0, dy)
+        x0, x1 = max(0, -dx0, -dx), w - max(0, dx0, dx)
+        if y1 - y0 < 3 or x1 - x0 < 3:
+            continue
+        here = ell[y0:y1, x0:x1]
+        d0 = ell[y0 + dy0:y1 + dy0, x0 + dx0:x1 + dx0] - here
+        d1 = ell[y0 + dy:y1 + dy, x0 + dx:x1 + dx] - here
+        a0, a1 = np.abs(d0), np.abs(d1)
+        r = np.minimum(a0, a1)
+        change = (d0 > 0) != (d1 > 0)
+        r[change] = 0.0
+        if smooth > 1:
+            r = ndi.uniform_filter(r, smooth, mode="nearest")
+        view = fwd[y0:y1, x0:x1]
+        if vignetting:
+            sg = np.where(a1 < a0, d1, d0)
+            sg[change] = 0.0
+            if smooth > 1:
+                sg = ndi.uniform_filter(sg, smooth, mode="nearest")
+            better = r < view
+            vig[y0:y1, x0:x1][better] = sg[better]
+        np.minimum(view, r, out=view)
+        target = bwd[y0 + dy:y1 + dy, x0 + dx:x1 + dx]
+        np.minimum(target, r, out=target)
+    # pixels that lack some of the lags get no residual: it would be biased
+    my = max(abs(dy) for dy, _ in lags) + smooth
+    mx = max(abs(dx) for _, dx in lags) + smooth
+    _invalidate(fwd, my * (u[1] > 0), my * (u[1] < 0), mx * (u[0] > 0), mx * (u[0] < 0))
+    _invalidate(bwd, my * (u[1] < 0), my * (u[1] > 0), mx * (u[0] < 0), mx * (u[0] > 0))
+    if vignetting:
+        vig[~np.isfinite(fwd)] = 0.0
+    E = np.zeros((h, w), np.float32)
+    for r, sign, flip in ((bwd, 1.0, -1), (fwd, -1.0, 1)):
+        finite = np.isfinite(r)
+        r[~finite] = 0.0
+        gy, gx = np.gradient(r)
+        e = sign * (u[0] * gx + u[1] * gy)
+        np.maximum(e, 0.0, out=e)
+        # no derivative across the edge of the valid region (margins + 1 px)
+        _invalidate(e, (my + 1) * (flip * u[1] > 0), (my + 1) * (flip * u[1] < 0),
+                    (mx + 1) * (flip * u[0] > 0), (mx + 1) * (flip * u[0] < 0), value=0.0)
+        E += e
+    return E, vig
+
+
+def _window(ell: np.ndarray, budget: float):
+    """(y0, y1, x0, x1): the whole image, or the most textured of nine windows of
+    ``budget`` pixels (same aspect), where the content shows the cuts best."""
+    h, w = ell.shape
+    if h * w <= budget:
+        return 0, h, 0, w
+    f = math.sqrt(budget / (h * w))
+    wh, ww = max(8, int(h * f)), max(8, int(w * f))
+    best = None
+    for fy in (0.0, 0.5, 1.0):
+        for fx in (0.0, 0.5, 1.0):
+            y0, x0 = int(fy * (h - wh)), int(fx * (w - ww))
+            sd = float(ell[y0:y0 + wh:2, x0:x0 + ww:2].std())
+            if best is None or sd > best[0] * (1.05 if (fy, fx) != (0.5, 0.5) else 1.0):
+                best = (sd, y0, x0)
+    _, y0, x0 = best
+    return y0, y0 + wh, x0, x0 + ww
+
+
+# ==================================================================== 3. lens scale
+def _profile(F: np.ndarray, u: np.ndarray, binw: float = 0.5, stride: int = 1) -> np.ndarray:
+    """Mean of F over lines perpendicular to unit vector u, in bins of ``binw`` px.
+
+    The slow trend is removed and the ends are tapered; ``stride`` samples
+    every so many rows (the lines are long, the mean needs few of them).
+    """
+    F = F[::stride]
+    h, w = F.shape
+    r = (np.arange(h) * stride + 0.5)[:, None] * u[1] + (np.arange(w) + 0.5)[None, :] * u[0]
+    idx = ((r - r.min()) / binw).astype(np.int64).ravel()
+    P = np.bincount(idx, weights=F.ravel().astype(np.float64))
+    N = np.bincount(idx).astype(np.float64)
+    P = np.where(N > 0, P / np.maximum(N, 1.0), 0.0)
+    P -= ndi.uniform_filter1d(P, max(3, len(P) // 8 | 1), mode="nearest")
+    return P * np.sqrt(N / N.max()) * np.hanning(len(P) + 2)[1:-1]
+
+
+def _harmonic_score(P: np.ndarray, binw: float, periods: np.ndarray, nh: int) -> np.ndarray:
+    """Harmonic-product score of profile P for each candidate period (px).
+
+    ``sum_n log(1 + |P(n / d)|^2 / noise)`` over harmonics n = 1..nh: a comb
+    at period d scores on every harmonic, its multiples (2d, 1.5d) only on
+    some.  Powers are read from a zero-padded FFT.
+    """
+    n = len(P)
+    L = sfft.next_fast_len(8 * n)
+    S = np.abs(sfft.rfft(P, L)) ** 2
+    f = np.arange(len(S)) / (L * binw)
+    noise = float(np.median(S)) + 1e-30
+    out = np.zeros(len(periods))
+    for k in range(1, nh + 1):
+        out += np.log1p(np.interp(k / periods, f, S, right=0.0) / noise)
+    return out
+
+
+def _lens_scale(ell: np.ndarray, A: np.ndarray, grid: str):
+    """Find the lens lattice among ``A / t`` (A: the dominant lattice, block px).
+
+    Returns (t, cut maps per direction, info).  See the module docstring.
+    """
+    B = _recip(A)
+    ts = np.arange(_SCALE_RANGE[0], _SCALE_RANGE[1] + 1e-9, 0.001)
+    scores = {"cut": [], "vignetting": []}
+    dirs = _directions(A, grid)
+    geo = []
+    for v in dirs:
+        u = v / np.linalg.norm(v)
+        d = 1.0 / np.linalg.norm(_parallel(B, v)[0])
+        geo.append((u, d))
+
+    def score(F, u, d, nh, stride=1):
+        H = _harmonic_score(_profile(F - F.mean(), u, stride=stride), 0.5, d * ts, nh)
+        return H / max(float(np.median(H)), 1e-12)
+
+    maps = []
+    for j, (v, (u, d)) in enumerate(zip(dirs, geo)):
+        E, _ = _cut_map(ell, v, vignetting=False)
+        maps.append(E)
+        # the comb is sharp only along the exact direction: the dominant
+        # lattice's may be a few tenths of a degree off on small images
+        nh = int(np.clip(d / 3, 2, 8))
+        best = None
+        for step in (0.5, 0.125):
+            centre = 0.0 if best is None else best[0]
+            for da in centre + step * np.array([-2.0, -1.0, 0.0, 1.0, 2.0] if step == 0.5 else [-1.0, 1.0]):
+                c, sn = math.cos(math.radians(da)), math.sin(math.radians(da))
+                ur = np.array([c * u[0] - sn * u[1], sn * u[0] + c * u[1]])
+                H = score(E, ur, d, nh, stride=2 if E.size > 8e5 else 1)
+                # another direction only if its comb is clearly sharper (not noise)
+                if best is None or H.max() > best[1].max() * (1.1 if best[0] == 0.0 else 1.0):
+                    best = (da, H, ur)
+        geo[j] = (best[2], d)
+        scores["cut"].append(best[1])
+    cut = np.sum(scores["cut"], axis=0)
+    ratio = _prominence(ts, cut)
+    used = "cut"
+    total = cut
+    i = int(np.argmax(cut))
+    if ratio < 1.1:
+        # the cuts are weak (strong vignetting or borders hide them): among the
+        # periods the cuts still support (within 10 % of their best score),
+        # take the one that vignetting and intensity show best
+        used = "cut+vignetting"
+        for v, (u, d) in zip(dirs, geo):
+            scores["vignetting"].append(score(_cut_map(ell, v)[1], u, d, 2))
+        total = cut + np.sum(scores["vignetting"], axis=0)
+        i = int(np.argmax(total))
+    t = float(ts[i])
+    # each direction on its own, within 2 % (anisotropic grids)
+    per = []
+    near = np.flatnonzero(np.abs(ts / t - 1) <= 0.02)
+    for j in range(len(maps)):
+        Hj = scores["cut"][j] if used == "cut" else sum(scores[k][j] for k in scores)
+
+        per.append(float(ts[near[np.argmax(Hj[near])]]))
+    info = {"t": t, "per_direction": per, "prominence": float(ratio), "evidence": used,
+            "prominence_total": float(_prominence(ts, total))}
+    return per, maps, info
+
+
+def _prominence(ts: np.ndarray, score: np.ndarray) -> float:
+    """Best score over the best one more than 3 % away from it."""
+    i = int(np.argmax(score))
+    away = np.abs(ts / ts[i] - 1) > 0.03
+    return float(score[i] / max(float(score[away].max()), 1e-12)) if away.any() else 1.0
+
+
+# ===================================================================== 4. refinement
+def _dtft(Fw: np.ndarray, grids):
+    """DTFT of a real image at several small frequency grids, in one pass over it.
+
+    ``grids`` is a list of ``(gx, gy)`` 1D arrays (cycles/px); the result is
+    a list of complex arrays of shape ``(len(gy), len(gx))``.  The x sums of
+    all grids are one matrix product with the image (pixel centres at
+    ``i + 0.5``).
+    """
+    h, w = Fw.shape
+    gxs = np.concatenate([np.asarray(gx, float) for gx, _ in grids])
+    ph = 2 * np.pi * np.outer(np.arange(w) + 0.5, gxs)
+    K = len(gxs)
+    ex = np.empty((w, 2 * K), np.float32, order="F")
+    ex[:, :K] = np.cos(ph)
+    ex[:, K:] = -np.sin(ph)
+    m = Fw @ ex
+    fx = m[:, :K] + 1j * m[:, K:]
+    out, k = [], 0
+    ys = np.arange(h) + 0.5
+    for gx, gy in grids:
+        ey = np.exp(-2j * np.pi * np.outer(ys, np.asarray(gy, float)))
+        out.append(ey.T @ fx[:, k:k + len(gx)])
+        k += len(gx)
+    return out
+
+
+def _windowed(F: np.ndarray) -> np.ndarray:
+    """F minus its mean, times a 2D Hann window (float32)."""
+    h, w = F.shape
+    wy = np.hanning(h + 2)[1:-1].astype(np.float32)
+    wx = np.hanning(w + 2)[1:-1].astype(np.float32)
+    return np.ascontiguousarray((F - F.mean()) * wy[:, None] * wx[None, :], dtype=np.float32)
+
+
+_OFFS = np.array([-1.0, 0.0, 1.0])
+#: the background of a peak is read this many quarter bins away
+_RING = np.array([-20.0, 20.0])
+
+
+def _dtft_peaks(Fw: np.ndarray, g0s, iters: int = 3):
+    """Peaks of |DTFT| of the windowed image Fw near several frequencies.
+
+    Each start ``g0`` is refined on a 3 x 3 grid of frequencies a quarter of
+    a bin apart (a separable parabola on the log magnitude, or a step to the
+    best neighbour while the peak is not bracketed).  Returns a list of
+    ``(g, Z(g), SNR)``; the SNR is against the mean power five bins away.
+    """
+    h, w = Fw.shape
+    step = np.array([0.25 / w, 0.25 / h])
+    gs = [np.asarray(g, float).copy() for g in g0s]
+    for _ in range(iters):
+        zs = _dtft(Fw, [(g[0] + _OFFS * step[0], g[1] + _OFFS * step[1]) for g in gs])
+        for g, z in zip(gs, zs):
+            L = np.log(np.abs(z) + 1e-30)
+            if L[1, 1] < L.max():
+                iy, ix = np.unravel_index(np.argmax(L), L.shape)
+                dy, dx = iy - 1.0, ix - 1.0
+            else:
+                dy, dx = _subpixel(L, 1, 1)
+            g += np.array([dx * step[0], dy * step[1]])
+    ring = np.array([_RING[0], 0.0, _RING[1]])
+    zs = _dtft(Fw, [(g[0] + ring * step[0], g[1] + ring * step[1]) for g in gs])
+    out = []
+    for g, z in zip(gs, zs):
+        a = np.abs(z) ** 2
+        edges = (a[1, 0] + a[1, 2] + a[0, 1] + a[2, 1]) / 4
+        corners = (a[0, 0] + a[0, 2] + a[2, 0] + a[2, 2]) / 4
+        bg = corners + 0.5 * edges    # the edges lie on the lattice's own lines: half weight
+        out.append((g, complex(z[1, 1]), float(a[1, 1] / (bg + 1e-30))))
+    return out
+
+
+def _refine_vector(features, g0: np.ndarray, nmax: int):
+    """Frequency of the lens lattice along one direction from its harmonics.
+
+    ``features`` are windowed lens-locked images.  Harmonic ``n`` of each is
+    located by :func:`_dtft_peaks`, starting from ``n`` times the current
+    estimate, which is updated after every batch of harmonics (a weighted
+    mean of ``g_n / n``, weights ``n^2 SNR``; harmonics with an SNR below 4
+    are not used), so the start stays within a fraction of a bin of the
+    peak as ``n`` grows.  Finally the estimates more than 2.5 weighted
+    standard deviations from the weighted median (content leaking onto a
+    harmonic) are dropped.
+    """
+    est, wts = [], []
+    g = np.asarray(g0, float)
+    batches = [range(1, 3), range(3, 6), range(6, 11), range(11, 17)]
+    for batch in batches:
+        ns = [n for n in batch if n <= nmax]
+        if not ns:
+            break
+        for Fw in features:
+            for n, (gn, _, snr) in zip(ns, _dtft_peaks(Fw, [n * g for n in ns])):
+                if snr > 4.0 and np.linalg.norm(gn / n - g) < 0.01 * np.linalg.norm(g):
+                    est.append(gn / n)
+                    wts.append(n * n * min(snr, 1e4))
+        if est:
+            g = (np.array(est) * np.array(wts)[:, None]).sum(axis=0) / np.sum(wts)
+    if not est:
+        return np.asarray(g0, float), 0.0, 0
+    est, wts = np.array(est), np.array(wts)
+    mag = np.linalg.norm(est, axis=1)
+    o = np.argsort(mag)
+    cw = np.cumsum(wts[o])
+    med = mag[o][np.searchsorted(cw, cw[-1] / 2)]
+    sd = math.sqrt(float(np.sum(wts * (mag - med) ** 2) / wts.sum()))
+    keep = np.abs(mag - med) <= max(2.5 * sd, 1e-5 * med)
+    g = (est[keep] * wts[keep, None]).sum(axis=0) / wts[keep].sum()
+    return g, float(wts[keep].sum()), int(keep.sum())
+
+
+def _upsample_to(E: np.ndarray, b_from: int, b_to: int, shape) -> np.ndarray:
+    """Nearest-neighbour resampling of a map on the b_from grid to the b_to grid."""
+    if b_from == b_to and E.shape == tuple(shape):
+        return E
+    iy = np.clip(((np.arange(shape[0]) + 0.5) * b_to / b_from).astype(int), 0, E.shape[0] - 1)
+    ix = np.clip(((np.arange(shape[1]) + 0.5) * b_to / b_from).astype(int), 0, E.shape[1] - 1)
+    return E[iy[:, None], ix[None, :]]
+
+
+def _refine(s: np.ndarray, A: np.ndarray, grid: str, cuts, b_cut: int, b: int, use_intensity: bool):
+    """Refined lens lattice (in block px of ``s``) and its lens-locked features.
+
+    ``cuts`` are the cut maps (one per direction, block size ``b_cut``).  The
+    feature of direction ``v`` is the gradient magnitude along ``v`` inside
+    the (dilated) boundary strips of its cut map: the sharp cut between
+    neighbouring micro-images.  With ``use_intensity`` the log intensity
+    (vignetting, borders) is used as well.  Returns (A, [(windowed feature,
+    integer coordinates of its reciprocal vector)], info).
+    """
+    B = _recip(A)
+    gy, gx = np.gradient(s)
+    cuts_ok = cuts is not None
+    if not cuts_ok:
+        cuts = [np.zeros_like(s)] * len(_directions(A, grid))
+    ell_w = _windowed(_log(s))
+    found, info, lines = [], [], []
+    for v, E in zip(_directions(A, grid), cuts):
+        u = v / np.linalg.norm(v)
+        g0, n = _parallel(B, v)
+        mask = ndi.maximum_filter(_upsample_to(E, b_cut, b, s.shape), max(3, int(round(5 * b_cut / b)) | 1))
+        mask = np.clip(mask / (float(np.percentile(mask, 95)) + 1e-12), 0.0, 1.0)
+        Fw = _windowed(np.abs(u[0] * gx + u[1] * gy) * mask)
+        nmax = int(np.clip(0.42 / np.linalg.norm(g0), 1, 16))
+        feats = [Fw] if cuts_ok else []
+        if use_intensity or not cuts_ok:
+            feats.append(ell_w)
+        g, wsum, used = _refine_vector(feats, g0, nmax)
+        found.append((g, n, max(wsum, 1e-9)))
+        lines.append((Fw if cuts_ok else None, n, nmax))
+        info.append({"harmonics": used})
+    Bn = _fit_basis(found)
+    return _canonical(_recip(Bn), grid), Bn, lines, ell_w, info
+
+
+# ========================================================================= 5. offset
+def _symmetry(Fw: np.ndarray, g: np.ndarray, nmax: int):
+    """Where a lattice-periodic pattern along g is symmetric, and how clearly.
+
+    With ``Z_n`` the DTFT at ``n g`` (harmonics with an SNR above 4), a
+    pattern symmetric about ``g . x = theta`` has every ``Z_n exp(2 pi i n
+    theta)`` real, so ``S(theta) = sum |Z_n|^2 cos(2 (arg Z_n + 2 pi n
+    theta))`` peaks at its two symmetry points (a period apart by half); the
+    one nearer the maximum of the fold ``sum |Z_n| cos(arg Z_n + 2 pi n
+    theta)`` is returned.  All harmonics count and no phase is unwrapped.
+
+    Returns (theta in [0, 1), quality ``Q^4 * harmonics`` with ``Q = S / sum
+    |Z_n|^2`` in [-1, 1]); theta is None without two usable harmonics.
+    """
+    h, w = Fw.shape
+    ring = np.array([_RING[0], 0.0, _RING[1]])
+    grids = [(n * g[0] + ring * 0.25 / w, n * g[1] + ring * 0.25 / h) for n in range(1, nmax + 1)]
+    zs, ns = [], []
+    for n, z in zip(range(1, nmax + 1), _dtft(Fw, grids)):
+        a = np.abs(z) ** 2
+        if a[1, 1] > 4.0 * (a.sum() - a[1, 1]) / 8:
+            zs.append(z[1, 1])
+            ns.append(n)
+    if len(zs) < 2:
+        return None, 0.0
+    zs, ns = np.array(zs), np.array(ns, float)
+    th = np.arange(0.0, 1.0, 1.0 / (40 * ns.max()))
+    ph = np.angle(zs)[None, :] + 2 * np.pi * np.outer(th, ns)
+    S = (np.abs(zs) ** 2 * np.cos(2 * ph)).sum(axis=1)
+    fold = (np.abs(zs) * np.cos(ph)).sum(axis=1)
+
+    def peak(f):
+        i = int(np.argmax(f))
+        d = _subpixel(np.concatenate([f[-1:], f, f[:1]])[None, :], 0, i + 1)[1]
+        return float((th[i] + d * (th[1] - th[0])) % 1.0)
+
+    t_sym, t_fold = peak(S), peak(fold)
+    cands = [t_sym, (t_sym + 0.5) % 1.0]
+    best = min(cands, key=lambda t: abs((t - t_fold + 0.5) % 1.0 - 0.5))
+    q = float(S.max() / (np.abs(zs) ** 2).sum())
+    return best, max(q, 0.0) ** 4 * len(ns)
+
+
+def _offset(lines, ell_w, B: np.ndarray, grid: str, prefer_intensity: bool = False):
+    """A micro-image centre (block px) from the cut lines and the intensity.
+
+    Per neighbour direction the feature with the clearer symmetry
+    (:func:`_symmetry`) gives the phase of the centres: the cut lines lie on
+    the boundaries (half a pitch from the centres on square grids; on
+    hexagonal grids, along a neighbour direction, the boundaries repeat at
+    half the pitch and include the projections of the centres), the
+    intensity (vignetting, borders) is brightest at the centres.  On
+    hexagonal grids this fixes the centre up to a third of the lattice
+    (centre or one of two hexagon vertices); the first-shell phases decide
+    (the ring of boundaries is weakest, the intensity strongest, at the
+    centre).  The cut lines are used unless they are missing, or
+    ``prefer_intensity`` and the intensity is the clearer.  Returns (centre,
+    the feature used), or (None, None).
+    """
+    per = {"cuts": [], "intensity": []}
+    for Fw, n, nmax in lines:
+        g = B @ np.asarray(n, float)
+        for name, F in (("cuts", Fw), ("intensity", ell_w)):
+            t, q = _symmetry(F, g, nmax) if F is not None else (None, 0.0)
+            if t is not None and name == "cuts" and grid == "square":
+                t = (t + 0.5) % 1.0
+            per[name].append((g, t, q))
+    usable = {k: v for k, v in per.items() if v and all(t is not None for _, t, _ in v)}
+    if not usable:
+        return None, None
+    # one feature for all directions: the cuts unless they are missing or much less clear
+    name = "cuts" if "cuts" in usable else "intensity"
+    if name == "cuts" and "intensity" in usable and prefer_intensity:
+        qc = sum(q for _, _, q in usable["cuts"])
+        qi = sum(q for _, _, q in usable["intensity"])
+        name = "intensity" if qi > qc else "cuts"
+    eqs = [(g, t) for g, t, _ in usable[name]]
+    used = name
+    G = np.array([g for g, _ in eqs[:2]])
+    c0 = np.linalg.solve(G, np.array([t for _, t in eqs[:2]]))
+    if grid == "square":
+        return c0, used
+    A = _recip(B)
+    by_cuts = used == "cuts"
+    total = sum(Fw for Fw, _, _ in lines) if by_cuts else ell_w
+    shell = [B @ np.asarray(k, float) for k in _first_shell(B)]
+    zs = [complex(z[0, 0]) for z in _dtft(total, [(g[:1], g[1:]) for g in shell])]
+    cands = [c0 + k * (A[:, 0] + A[:, 1]) / 3 for k in range(3)]
+    val = [sum(np.real(z * np.exp(2j * np.pi * (g @ c))) for z, g in zip(zs, shell)) for c in cands]
+    return cands[int(np.argmin(val) if by_cuts else np.argmax(val))], used
+
+
+def _centre(F: np.ndarray, B: np.ndarray, centre_phase: float):
+    """A micro-image centre from the phases of F at the reciprocal basis vectors.
+
+    F is lattice-periodic with a cell pattern symmetric about the centre,
+    whose first-shell Fourier coefficients have phase ``centre_phase`` (0:
+    bright centres, as vignetting and dark borders give), so
+    ``g . c = (centre_phase - arg F(g)) / 2 pi (mod 1)``.
+    """
+    Fw = _windowed(F)
+    G = B.T
+    th = []
+    for z in _dtft(Fw, [(g[:1], g[1:]) for g in G]):
+        th.append(((centre_phase - np.angle(complex(z[0, 0]))) / (2 * np.pi)) % 1.0)
+    return np.linalg.solve(G, np.array(th))
+
+
+# ====================================================================== 6. inversion
+def _fits(a: np.ndarray, centres: np.ndarray, m: int) -> np.ndarray:
+    """Which m x m windows around the centres lie inside the image."""
+    h, w = a.shape[:2]
+    x0 = np.round(centres[:, 0] - m / 2)
+    y0 = np.round(centres[:, 1] - m / 2)
+    return (x0 >= 0) & (y0 >= 0) & (x0 + m <= w) & (y0 + m <= h)
+
+
+def _cells(a: np.ndarray, centres: np.ndarray, m: int) -> np.ndarray:
+    """m x m gray samples (whole pixels) around each centre (all inside): (N, m, m)."""
+    x0 = np.round(centres[:, 0] - m / 2).astype(int)
+    y0 = np.round(centres[:, 1] - m / 2).astype(int)
+    yy = y0[:, None, None] + np.arange(m)[None, :, None]
+    xx = x0[:, None, None] + np.arange(m)[None, None, :]
+    cells = a[yy, xx]
+    if cells.ndim == 4:
+        cells = cells.astype(np.float32) @ np.full(cells.shape[3], 1.0 / cells.shape[3], np.float32)
+    return cells.astype(np.float32, copy=False)
+
+
+def _neighbour_shift(a: np.ndarray, cam: Camera, max_pairs: int = 300):
+    """Content shift between neighbouring micro-images (px), per neighbour direction.
+
+    Micro-images ``k`` and ``k + v`` (v a lattice vector) are cut out
+    (central 70 %), divided by the mean micro-image (vignetting), made
+    mean-free and Hann-windowed; their normalised cross-power spectra are
+    summed over up to ``max_pairs`` pairs and the peak of the inverse
+    transform, within half a micro-image, is the shift of the content from
+    ``k`` to ``k + v``.  Its component along ``v`` is ``+M`` for inverted and
+    ``-M`` for upright micro-images (SPEC §3).  Returns
+    ``[(shift along v, peak height), ...]``.
+    """
+    h, w = a.shape[:2]
+    A = _lattice(cam.pitch_x, cam.pitch_y, cam.rotation, cam.grid)
+    p = min(np.linalg.norm(A[:, 0]), np.linalg.norm(A[:, 1]))
+    m = max(6, int(round(0.7 * p)))
+    k0, l0, K, L = cam.complete_range((h, w))
+    stride = max(1, int(math.ceil(math.sqrt(K * L / max_pairs))))
+    kk, ll = np.meshgrid(np.arange(k0, k0 + K, stride), np.arange(l0, l0 + L, stride))
+    base = np.column_stack(cam.centre(kk.ravel(), ll.ravel()))
+    win = np.outer(np.hanning(m + 2)[1:-1], np.hanning(m + 2)[1:-1]).astype(np.float32)
+    yy, xx = np.mgrid[-m:m, -m:m]
+    out = []
+    for vec in _directions(A, cam.grid)[:2]:
+        both = _fits(a, base, m) & _fits(a, base + vec, m)
+        if both.sum() < 2:
+            out.append((0.0, 0.0))
+            continue
+        c0 = _cells(a, base[both], m)
+        c1 = _cells(a, base[both] + vec, m)
+        flat = 0.5 * (c0.mean(axis=0) + c1.mean(axis=0))
+        flat = flat + 0.05 * float(flat.mean()) + 1e-6
+        n0 = c0 / flat
+        n1 = c1 / flat
+        n0 = (n0 - n0.mean(axis=(1, 2), keepdims=True)) * win
+        n1 = (n1 - n1.mean(axis=(1, 2), keepdims=True)) * win
+        e = np.sqrt((n0 ** 2).sum(axis=(1, 2)) * (n1 ** 2).sum(axis=(1, 2))) + 1e-12
+        f0 = sfft.rfft2(n0, s=(2 * m, 2 * m), workers=-1)
+        f1 = sfft.rfft2(n1, s=(2 * m, 2 * m), workers=-1)
+        cross = (np.conj(f0) * f1 / e[:, None, None]).mean(axis=0)
+        cc = np.fft.fftshift(sfft.irfft2(cross, s=(2 * m, 2 * m)))
+        cc[np.hypot(yy, xx) > 0.45 * m] = -np.inf
+        iy, ix = np.unravel_index(np.argmax(cc), cc.shape)
+        dy, dx = _subpixel(cc, iy, ix)
+        shift = np.array([ix + dx - m, iy + dy - m], float)
+        out.append((float(shift @ (vec / np.linalg.norm(vec))), float(cc[iy, ix])))
+    return out
+
+
+# ======================================================================= the pipeline
+def calibrate(image, white=None) -> Calibration:
+    """Detect the micro-lens grid of a raw holoscopic image.
+
+    Parameters
+    ----------
+    image : (H, W[, 3]) array
+        The raw image (any real dtype; float images in [0, 1] as SPEC §1).
+    white : (H, W[, 3]) array, optional
+        A white / flat-field image of the same camera: the lens grid is then
+        measured on it (its vignetting shows every micro-image) and only the
+        inversion on ``image``.
+
+    Returns
+    -------
+    Calibration
+        ``camera`` (``crop`` = window of complete micro-images, offset in the
+        cropped image), ``confidence`` in [0, 1] and ``diagnostics``.
+
+    Raises
+    ------
+    InputError
+        The image is too small, constant, or shows no micro-lens grid.
+
+    Notes
+    -----
+    See the module docstring for the method and the trap of the content
+    repeat ``p (1 +- M / p)``.
+
+    Examples
+    --------
+    >>> from holo2d.synth import synthesize
+    >>> s = synthesize("three_planes", camera=Camera(pitch_x=31.3), shape=(750, 980))
+    >>> cal = calibrate(s.raw)
+    >>> round(cal.camera.pitch_x, 1), cal.camera.grid, cal.camera.inverted
+    (31.3, 'square', False)
+    """
+    t_start = time.perf_counter()
+    a = _check(image)
+    h, w = a.shape[:2]
+    src = a
+    if white is not None:
+        src = _check(white, "white image")
+        if src.shape[:2] != (h, w):
+            raise InputError(f"white image is {src.shape[1]}x{src.shape[0]} px but the raw image is "
+                             f"{w}x{h} px; give the white image of the same camera")
+    diag: dict = {"shape": [h, w]}
+    # NaN, infinity and constant images are refused on a sparse sample (cheap);
+    # the block-averaged image below sees every pixel again
+    sample = _block_gray(src[::max(1, h // 512), ::max(1, w // 512)], 1)
+    if not np.isfinite(sample).all():
+        raise InputError("image contains NaN or infinite values; replace them before calibration")
+    if float(sample.max() - sample.min()) <= 1e-6 * max(1.0, float(np.abs(sample).max())):
+        raise InputError("the image is constant: it shows no micro-lens structure to calibrate from")
+
+    # ---- 1. dominant lattice (lens or content repeat)
+    A_dom, grid, strength = _dominant_lattice(src)
+    A_dom = _canonical(A_dom, grid)
+    px0, py0, _ = _camera_params(A_dom, grid)
+    diag["dominant"] = {"grid": grid, "peak": round(strength, 3)}
+    if strength < _PEAK_MIN:
+        raise InputError("no micro-lens grid found in the image (no clear periodic micro-image "
+                         f"structure: peak {strength:.1f} < {_PEAK_MIN}); give the geometry with "
+                         "--pitch or --camera")
+    short = min(px0, py0 if grid == "square" else px0)
+    if short < MIN_PITCH or 3 * max(px0, py0) > min(h, w):
+        raise InputError(f"no usable micro-lens grid: the strongest period ({short:.1f} px) is outside "
+                         "what this image can show (5 px up to a third of the image); "
+                         "give the geometry with --pitch or --camera")
+    b = max(1, int(short / _SAMPLES))
+    s = _block_gray(src, b)
+    if not np.isfinite(s).all():
+        raise InputError("image contains NaN or infinite values; replace them before calibration")
+    ell = _log(s)
+    Ls = _spectrum(ell)
+    Bs = _refine_basis(Ls, _recip(A_dom / b), rel=0.06)
+    Bs = _regular(Bs, grid, _lattice_angle(Ls, math.degrees(math.atan2(Bs[1, 0], Bs[0, 0])), grid, 0.5 * b / short))
+    As = _canonical(_recip(Bs), grid)
+    px_d, py_d, rot_d = _camera_params(As * b, grid)
+    diag["dominant"].update(pitch_x=round(px_d, 3), pitch_y=round(py_d, 3), rotation=round(rot_d, 3))
+    t1 = time.perf_counter()
+
+    # ---- 2-3. lens lattice: cut map, lens scale (on a window of at most _CUT_CELLS)
+    y0, y1, x0, x1 = _window(ell, _CUT_CELLS * abs(float(np.linalg.det(As))))
+    ell_r = ell[y0:y1, x0:x1]
+    if white is None:
+        per, cuts, scale = _lens_scale(ell_r, As, grid)
+        diag["lens_scale"] = scale
+        vecs = []
+        for v, t in zip(_directions(As, grid), per):
+            g, n = _parallel(Bs, v)
+            vecs.append((g / t, n, 1.0))
+        A1 = _canonical(_recip(_fit_basis(vecs)), grid)
+        # the intensity shows the lens grid where the cuts are hidden (strong
+        # vignetting, borders) or absent (plenoptic 1.0: no disparity), i.e.
+        # where the dominant lattice is the lens lattice and the cuts are weak
+        # (the intensity of a content-dominated image leaks onto the lens harmonics)
+        use_intensity = abs(scale["t"] - 1) < 0.015 and (scale["evidence"] != "cut" or scale["prominence"] < 1.18)
+    else:
+        scale = {"t": 1.0, "evidence": "white image", "prominence": float("nan")}
+        diag["lens_scale"] = scale
+        A1 = As
+        cuts = None
+        use_intensity = True
+    t2 = time.perf_counter()
+
+    # ---- 4. refinement in the same window, on (at most) _PIXELS pixels
+    Y0, Y1, X0, X1 = y0 * b, y1 * b, x0 * b, x1 * b
+    src_r = src[Y0:Y1, X0:X1]
+    short1 = min(np.linalg.norm(A1[:, 0]), np.linalg.norm(A1[:, 1])) * b
+    bp = max(1, min(int(math.ceil(math.sqrt((Y1 - Y0) * (X1 - X0) / _PIXELS))), int(short1 / 8)))
+    area = (Y1 - Y0) * (X1 - X0)
+    if area > 4 * _PIXELS and bp < b <= max(1, int(short1 / 8)) and b <= 2 * bp:
+        bp = b     # a huge image: the block-averaged one is nearly as fine, reuse it
+    sp = s[y0:y1, x0:x1] if bp == b else _block_gray(src_r, bp)
+    A1p = A1 * b / bp
+    A2, B2, lines, ell_w, rinfo = _refine(sp, A1p, grid, cuts, b, bp, use_intensity)
+    px_s, py_s, rot = _camera_params(A2, grid)
+    diag["refine"] = {"block": bp, "directions": rinfo, "intensity": bool(use_intensity)}
+    harmonics = [x["harmonics"] for x in rinfo]
+    if min(harmonics) < 1 or sum(harmonics) < 4:
+        raise InputError("no micro-lens grid found in the image: the periodic structure it has "
+                         f"(period {px_d:.1f} px) shows no lens boundaries, vignetting or borders; "
+                         "give the geometry with --pitch or --camera")
+
+    # ---- 5. offset: boundaries (cut lines) or bright centres (intensity)
+    c_s, used = _offset(lines, ell_w, B2, grid, prefer_intensity=use_intensity)
+    diag["offset_from"] = used
+    if c_s is None:
+        c_s = _centre(_log(sp), B2, 0.0)
+        diag["offset_from"] = "intensity fundamental"
+    c = c_s * bp + np.array([X0, Y0], float)
+    cam = Camera(pitch_x=px_s * bp, pitch_y=py_s * bp, offset_x=float(c[0]), offset_y=float(c[1]),
+                 rotation=rot, grid=grid)
+    k0, l0, _, _ = cam.complete_range((h, w))
+    ox, oy = cam.centre(k0, l0)
+    cam = cam.replace(offset_x=ox, offset_y=oy)
+    t3 = time.perf_counter()
+
+    # ---- 6. inversion from the disparity between neighbours
+    shifts = _neighbour_shift(a, cam)
+    m_est = float(np.mean([sft for sft, _ in shifts]))
+    cam = cam.replace(inverted=bool(m_est > 0))
+    diag["disparity"] = {"M": round(abs(m_est), 3), "per_direction": [[round(x, 3), round(y, 3)] for x, y in shifts]}
+    content = max(px_d, py_d) if grid == "square" else px_d
+    diag["content_repeat_vs_pitch"] = round(content / cam.pitch_x, 4)
+
+    # ---- 7. crop window of complete micro-images
+    from holo2d.preprocess import complete_window
+    cam = complete_window(cam, (h, w))
+    t4 = time.perf_counter()
+    diag["seconds"] = {"dominant": round(t1 - t_start, 3), "lens_scale": round(t2 - t1, 3),
+                       "refine": round(t3 - t2, 3), "inversion_crop": round(t4 - t3, 3),
+                       "total": round(t4 - t_start, 3)}
+    conf = _confidence(diag, shifts)
+    return Calibration(camera=cam, confidence=conf, diagnostics=diag)
+
+
+def _confidence(diag, shifts) -> float:
+    """A number in [0, 1] from the independent evidence (see :class:`Calibration`).
+
+    The geometric mean of: the height of the dominant lattice peak (4 to 8),
+    the prominence of the lens period in the cut map (1.0 to 1.3), the
+    number of lens harmonics the refinement used in its weakest direction
+    (1 to 6), and the height and agreement of the neighbour-disparity peaks.
+    """
+    c_grid = float(np.clip((diag["dominant"]["peak"] - _PEAK_MIN) / 4.0, 0.05, 1.0))
+    scale = diag["lens_scale"]
+    prom = scale.get("prominence", float("nan"))
+    if scale.get("evidence") == "white image" or not np.isfinite(prom):
+        c_lens = 1.0
+    else:
+        c_lens = float(np.clip((scale.get("prominence_total", prom) - 1.0) / 0.3, 0.05, 1.0))
+    c_fit = float(np.clip(min(x["harmonics"] for x in diag["refine"]["directions"]) / 6.0, 0.05, 1.0))
+    c_inv = float(np.clip(np.mean([pk for _, pk in shifts]) / 0.4, 0.05, 1.0))
+    if len({bool(sft > 0) for sft, _ in shifts}) > 1:
+        c_inv *= 0.3
+    return float((c_grid * c_lens * c_fit * c_inv) ** 0.25)
+
+
+# ===================================================================== command line
+@click.command("calibrate")
+@click.argument("raw", type=click.Path(dir_okay=False))
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the camera (SPEC §2 keys) and its confidence as JSON.")
+@click.option("--white", type=click.Path(dir_okay=False), default=None,
+              help="White / flat-field image of the same camera: the lens grid is measured on it.")
+@click.option("--save-camera", type=click.Path(dir_okay=False), default=None,
+              help="Write the detected camera as TOML, for reuse with --camera FILE.")
+@common_options
+def calibrate_command(raw, as_json, white, save_camera):
+    """Detect the micro-lens grid of RAW: pitch, offset, rotation, grid, inversion, crop.
+
+    \b
+    Examples:
+      holo2d calibrate raw.png
+      holo2d calibrate raw.png --json
+      holo2d calibrate raw.png --white white.png --save-camera camera.toml
+    """
+    from holo2d.io import read_image
+
+    image = read_image(raw)
+    wimg = read_image(white) if white else None
+    result = calibrate(image, white=wimg)
+    log.info("calibration diagnostics: %s", json.dumps(result.diagnostics, default=float))
+    if save_camera:
+        result.camera.save(save_camera)
+    if as_json:
+        click.echo(json.dumps(result.to_dict()))
+        return
+    cam = result.camera
+    click.echo(f"grid        {cam.grid}")
+    click.echo(f"pitch       {cam.pitch_x:.3f} x {cam.pitch_y:.3f} px")
+    click.echo(f"rotation    {cam.rotation:.3f} deg")
+    click.echo(f"offset      ({cam.offset_x:.2f}, {cam.offset_y:.2f}) px in the cropped image")
+    click.echo(f"crop        {list(cam.crop)} (up, down, left, right)")
+    click.echo(f"inverted    {'yes' if cam.inverted else 'no'}")
+    click.echo(f"confidence  {result.confidence:.2f}")

@@ -1,0 +1,77 @@
+"""Synthetic raws for the calibration sweep (shared by the test and the benchmark).
+
+A case is a camera (pitch, rotation, offset, grid, inversion), a scene of
+:mod:`holo2d.synth`, sensor noise and micro-lens vignetting; the raw holds
+about 24 micro-images across its height (at least 480, at most ``max_side`` px).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from holo2d.camera import Camera
+
+SCENES = ("three_planes", "slanted", "random", "plane")
+
+
+def make_case(i: int, pitch: float, rotation: float, *, grid: str, inverted: bool, noise: float,
+              vignetting: float, max_side: int = 1200, cells: int = 24, seed: int = 0) -> dict:
+    """One sweep case (a dict of the synthesize arguments and the true camera)."""
+    rng = np.random.default_rng([seed, i])
+    py = pitch * math.sqrt(3) / 2 if grid == "hex" else pitch
+    cam = Camera(pitch_x=pitch, grid=grid, inverted=inverted, rotation=rotation,
+                 offset_x=float(rng.uniform(0, pitch)), offset_y=float(rng.uniform(0, py)))
+    h = int(np.clip(cells * pitch, 480, max_side))
+    return {"id": f"{i:02d}-{grid}-p{pitch:.2f}-r{rotation:+.2f}-{'inv' if inverted else 'up'}"
+                  f"-n{noise}-v{vignetting}",
+            "scene": SCENES[i % len(SCENES)], "camera": cam, "shape": (h, int(round(1.3 * h))),
+            "noise": noise, "vignetting": vignetting, "seed": i}
+
+
+def ci_cases() -> list[dict]:
+    """The ten cases of the test sweep: pitch 12-80, rotation -3..3, both grids and signs."""
+    pitches = [12.3, 16.9, 22.6, 29.4, 36.1, 43.8, 51.2, 58.7, 66.5, 79.4]
+    rotations = [-2.8, 1.9, -0.6, 2.4, -1.7, 0.3, -2.2, 2.9, -1.1, 0.8]
+    inverted = [False, True, True, False, False, True, True, False, False, True]
+    noise = [0.0, 0.01, 0.02, 0.01, 0.0, 0.02, 0.01, 0.0, 0.02, 0.01]
+    vignetting = [0.0, 0.2, 0.4, 0.0, 0.2, 0.4, 0.0, 0.2, 0.4, 0.2]
+    return [make_case(i, p, r, grid=("square", "hex")[i % 2], inverted=inv, noise=n, vignetting=v)
+            for i, (p, r, inv, n, v) in enumerate(zip(pitches, rotations, inverted, noise, vignetting))]
+
+
+def random_cases(n: int, seed: int = 1, max_side: int = 2000) -> list[dict]:
+    """``n`` random cases for the benchmark sweep."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        out.append(make_case(i, float(rng.uniform(12, 80)), float(rng.uniform(-3, 3)),
+                             grid=("square", "hex")[int(rng.integers(2))], inverted=bool(rng.integers(2)),
+                             noise=float(rng.choice([0.0, 0.01, 0.02])),
+                             vignetting=float(rng.choice([0.0, 0.2, 0.4])), max_side=max_side, seed=seed))
+    return out
+
+
+def render(case: dict):
+    """The raw image of a case (``holo2d.synth.synthesize``)."""
+    from holo2d.synth import synthesize
+
+    return synthesize(case["scene"], camera=case["camera"], shape=case["shape"], seed=case["seed"],
+                      noise=case["noise"], vignetting=case["vignetting"], supersample=2)
+
+
+def errors(found: Camera, true: Camera) -> dict:
+    """Pitch (max over x, y), rotation and offset errors; the offset modulo the lattice.
+
+    Offsets are compared in raw-image coordinates (the crop added back).
+    """
+    t = math.radians(true.rotation)
+    R = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+    A = R @ np.array([[true.pitch_x, true.pitch_x / 2 if true.grid == "hex" else 0.0], [0.0, true.pitch_y]])
+    d = (np.array([found.offset_x + found.crop[2], found.offset_y + found.crop[0]])
+         - np.array([true.offset_x + true.crop[2], true.offset_y + true.crop[0]]))
+    n = np.round(np.linalg.solve(A, d))
+    off = min(float(np.hypot(*(d - A @ (n + (i, j))))) for i in (-1, 0, 1) for j in (-1, 0, 1))
+    return {"pitch": max(abs(found.pitch_x - true.pitch_x), abs(found.pitch_y - true.pitch_y)),
+            "rotation": abs(found.rotation - true.rotation), "offset": off,
+            "grid": found.grid == true.grid, "inverted": found.inverted == true.inverted}

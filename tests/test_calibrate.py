@@ -1,0 +1,205 @@
+"""Calibration (issue 6): API, command line, bad input, lattice algebra."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from holo2d.calibrate import (Calibration, _camera_params, _canonical, _lattice, _parallel, _recip,
+                              _reduce, calibrate)
+from holo2d.camera import Camera
+from holo2d.errors import InputError
+from holo2d.io import read_image, write_image
+
+from _calibrate_cases import errors
+
+SPEC_KEYS = {"pitch_x", "pitch_y", "offset_x", "offset_y", "rotation", "grid", "inverted", "crop", "rotate180"}
+
+
+@pytest.fixture(scope="module")
+def raw():
+    """A small hexagonal, inverted, rotated raw and its true camera."""
+    from holo2d.synth import synthesize
+
+    cam = Camera(pitch_x=23.37, grid="hex", inverted=True, rotation=1.3, offset_x=7.1, offset_y=15.2)
+    s = synthesize("plane", camera=cam, shape=(560, 728), seed=3, supersample=2)
+    return s.raw, s.camera
+
+
+@pytest.fixture(scope="module")
+def cal(raw):
+    return calibrate(raw[0])
+
+
+@pytest.fixture(scope="module")
+def raw_file(raw, tmp_path_factory):
+    path = tmp_path_factory.mktemp("cal") / "raw.png"
+    write_image(path, raw[0], bits=16)
+    return path
+
+
+def test_calibrate_finds_the_grid(raw, cal):
+    image, true = raw
+    assert isinstance(cal, Calibration)
+    e = errors(cal.camera, true)
+    assert e["grid"] and e["inverted"], cal.camera
+    assert e["pitch"] <= 0.02 and e["rotation"] <= 0.05 and e["offset"] <= 0.3, e
+    assert 0.0 <= cal.confidence <= 1.0 and cal.confidence > 0.5
+    json.dumps(cal.diagnostics)          # diagnostics are JSON-able
+
+
+def test_crop_is_the_window_of_complete_micro_images(raw, cal):
+    image, _ = raw
+    cam = cal.camera
+    up, down, left, right = cam.crop
+    h, w = image.shape[:2]
+    inner = (h - up - down, w - left - right)
+    cam.validate(image.shape)
+    c = cam.centres(inner)
+    # every complete micro-image's cell lies in the cropped image, and the crop
+    # removes less than a pitch (plus a pixel) on each side
+    assert c[..., 0].min() - cam.pitch_x / 2 >= -1 and c[..., 1].min() - cam.pitch_y / 2 >= -1
+    assert c[..., 0].max() + cam.pitch_x / 2 <= inner[1] + 1
+    assert c[..., 1].max() + cam.pitch_y / 2 <= inner[0] + 1
+    assert max(cam.crop) <= max(cam.pitch_x, cam.pitch_y) + 1
+
+
+def test_to_dict_has_the_spec_keys_and_confidence(cal):
+    d = cal.to_dict()
+    assert set(d) == SPEC_KEYS | {"confidence"}
+    assert Camera.from_dict(d).grid == "hex"
+
+
+def test_same_input_same_output(raw, cal):
+    again = calibrate(raw[0].copy())
+    assert again.camera == cal.camera and again.confidence == cal.confidence
+
+
+def test_integer_and_gray_inputs_agree(raw):
+    image, true = raw
+    gray = image.mean(axis=2)
+    as_uint16 = np.round(gray * 65535).astype(np.uint16)
+    c1, c2 = calibrate(gray).camera, calibrate(as_uint16).camera
+    assert abs(c1.pitch_x - c2.pitch_x) < 1e-3 and abs(c1.rotation - c2.rotation) < 1e-3
+    assert errors(c1, true)["pitch"] <= 0.02
+
+
+def test_white_image_gives_the_lens_grid():
+    """A white (flat-field) image: vignetting only, no content."""
+    from holo2d.synth import synthesize
+
+    cam = Camera(pitch_x=18.6, rotation=-0.8, offset_x=5.0, offset_y=11.0)
+    white = (0.2 + _vignette(cam, (480, 624))).astype(np.float32)
+    raw = synthesize("three_planes", camera=cam, shape=(480, 624), seed=2, supersample=2).raw
+    cal = calibrate(raw, white=white)
+    e = errors(cal.camera, cam)
+    assert e["grid"] and e["pitch"] <= 0.02 and e["rotation"] <= 0.05 and e["offset"] <= 0.3, e
+
+
+def _vignette(cam, shape):
+    """A pure vignetting pattern (no content) on the camera's cells."""
+    h, w = shape[:2]
+    ys, xs = np.mgrid[0:h, 0:w] + 0.5
+    t = math.radians(cam.rotation)
+    dx, dy = xs - cam.offset_x, ys - cam.offset_y
+    gx = (math.cos(t) * dx + math.sin(t) * dy) / cam.pitch_x
+    gy = (-math.sin(t) * dx + math.cos(t) * dy) / cam.pitch_y
+    rho2 = 4 * ((gx - np.round(gx)) ** 2 + (gy - np.round(gy)) ** 2)
+    return 0.7 * np.maximum(0.0, 1 - 0.5 * rho2)
+
+
+def test_white_image_must_match_the_raw(raw):
+    with pytest.raises(InputError, match="white image"):
+        calibrate(raw[0], white=np.ones((100, 100), np.float32))
+
+
+# ------------------------------------------------------------------ command line
+def test_cli_json_prints_spec_keys_and_confidence(raw, raw_file, cli, capsys):
+    assert cli(["calibrate", raw_file, "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert set(d) == SPEC_KEYS | {"confidence"}
+    assert errors(Camera.from_dict(d), raw[1])["pitch"] <= 0.02
+
+
+def test_cli_save_camera_round_trips(raw_file, cal, cli, capsys, tmp_path):
+    out = tmp_path / "camera.toml"
+    assert cli(["calibrate", raw_file, "--save-camera", out]) == 0
+    text = capsys.readouterr().out
+    assert "pitch" in text and "confidence" in text
+    loaded = Camera.load(out)
+    # the 16-bit file differs from the float raw by quantisation only
+    assert errors(loaded, cal.camera)["pitch"] < 0.01 and loaded.grid == cal.camera.grid
+    assert loaded == calibrate(read_image(raw_file)).camera
+
+
+def test_cli_verbose_logs_the_diagnostics(raw_file, cli, caplog):
+    with caplog.at_level("INFO", logger="holo2d"):
+        assert cli(["calibrate", raw_file, "--verbose"]) == 0
+    assert "calibration diagnostics" in caplog.text
+
+
+@pytest.mark.parametrize("what", ["photo", "constant", "tiny", "missing", "nan"])
+def test_bad_input_is_one_line_and_exit_code_2(what, cli, capsys, tmp_path):
+    path = tmp_path / "bad.png"
+    if what == "photo":
+        from skimage import data
+        write_image(path, data.astronaut())
+    elif what == "constant":
+        write_image(path, np.full((300, 400), 0.4, np.float32))
+    elif what == "tiny":
+        write_image(path, np.random.default_rng(0).random((20, 24)).astype(np.float32))
+    elif what == "nan":
+        path = tmp_path / "bad.tif"
+        import tifffile
+        a = np.random.default_rng(0).random((200, 200)).astype(np.float32)
+        a[5, 5] = np.nan
+        tifffile.imwrite(path, a)
+    assert cli(["calibrate", path, "--json"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("holo2d: error:") and "\n" not in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("name", ["camera", "coffee", "brick", "grass", "checkerboard"])
+def test_photos_without_a_lens_grid_are_refused(name):
+    from skimage import data
+    with pytest.raises(InputError, match="no micro-lens grid"):
+        calibrate(getattr(data, name)())
+
+
+def test_constant_and_tiny_arrays_are_refused():
+    with pytest.raises(InputError, match="constant"):
+        calibrate(np.zeros((200, 300), np.float32))
+    with pytest.raises(InputError, match="too small"):
+        calibrate(np.random.default_rng(0).random((30, 400)))
+    with pytest.raises(InputError, match="gray"):
+        calibrate(np.zeros((200, 300, 5), np.float32))
+
+
+# ------------------------------------------------------------------ lattice algebra
+@pytest.mark.parametrize("grid", ["square", "hex"])
+def test_canonical_basis_round_trips_camera_parameters(grid):
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        px, rot = rng.uniform(8, 90), rng.uniform(-40, 40) if grid == "square" else rng.uniform(-29, 29)
+        py = px * (math.sqrt(3) / 2 if grid == "hex" else rng.uniform(0.9, 1.1))
+        A = _lattice(px, py, rot, grid)
+        # any other basis of the same lattice
+        U = np.array([[1, int(rng.integers(-2, 3))], [0, 1]]) @ np.array([[1, 0], [int(rng.integers(-2, 3)), 1]])
+        A2 = A @ U * rng.choice([-1, 1])
+        got = _camera_params(_canonical(A2, grid), grid)
+        assert np.allclose(got, (px, py, rot), atol=1e-6), (got, (px, py, rot))
+
+
+def test_reduce_gives_the_shortest_basis():
+    A = _lattice(20.0, 20.0, 10.0, "square") @ np.array([[1, 5], [0, 1]])
+    R = _reduce(A)
+    assert np.allclose(sorted(np.linalg.norm(R, axis=0)), [20.0, 20.0])
+
+
+def test_parallel_reciprocal_vector_periods():
+    A = _lattice(30.0, 30.0 * math.sqrt(3) / 2, 0.0, "hex")
+    g, _ = _parallel(_recip(A), A[:, 0])
+    assert math.isclose(1 / np.linalg.norm(g), 15.0)      # half the pitch along a row
+    A = _lattice(30.0, 25.0, 0.0, "square")
+    g, _ = _parallel(_recip(A), A[:, 1])
+    assert math.isclose(1 / np.linalg.norm(g), 25.0)
