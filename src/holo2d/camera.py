@@ -202,7 +202,7 @@ class Camera:
         """Index range ``(k0, l0, K, L)`` of the complete micro-images.
 
         A micro-image is complete when its ``n_y x n_x`` sample box lies inside
-        an image of ``shape = (H, W)`` (pre-processed).  The result is the
+        an image of ``shape = (H, W)`` (pre-processed), to within half a pixel.  The result is the
         largest rectangle of (k, l) indices found by trimming the bounding box
         of complete micro-images, so that ``lf[l, k]`` is a full array.
         """
@@ -229,7 +229,10 @@ class Camera:
         cx, cy = self.centre(ks[None, :], ls[:, None])
         x0 = cx - nx / 2
         y0 = cy - ny / 2
-        ok = (x0 >= -1e-9) & (y0 >= -1e-9) & (x0 + nx <= w + 1e-9) & (y0 + ny <= h + 1e-9)
+        # half a pixel of slack: a grid detected to sub-pixel precision may put a
+        # border micro-image a hair outside; its edge samples clamp to the image
+        tol = 0.5
+        ok = (x0 >= -tol) & (y0 >= -tol) & (x0 + nx <= w + tol) & (y0 + ny <= h + tol)
         if not ok.any():
             raise InputError(f"no complete micro-image of pitch {self.pitch_x:g} px fits the {w}x{h} "
                              "image with this offset; check --pitch, --offset and --crop")
