@@ -135,3 +135,79 @@ def test_eq20_pov_moves_a_point_by_pov_times_mu_over_ps():
     peak = np.unravel_index(np.argmax(np.where(own, out * w, 0)), out.shape)
     assert abs(peak[1] + 0.5 - (cx + d[0] * 15 / ps)) <= 1.5
     assert abs(peak[0] + 0.5 - (cy + d[1] * 15 / ps)) <= 1.5
+
+
+# --- the scatter kernel (one patch size per micro-image) against the reference and the gather
+
+_GRIDS = [Camera(pitch_x=12), Camera(pitch_x=12, inverted=True), Camera(pitch_x=11.6, rotation=1.5),
+          Camera(pitch_x=13.3, rotation=-3, inverted=True), Camera(pitch_x=12, grid="hex"),
+          Camera(pitch_x=12, grid="hex", inverted=True), Camera(pitch_x=12, pitch_y=10.5, offset_x=7.2)]
+
+
+def _gather(lf, ps, pov=(0.0, 0.0), out_height=None, aperture=1.0, want_var=False):
+    from holo2d.render.projection import _patch_array, _render, output_shape
+    return _render(lf, _patch_array(lf, ps), np.zeros((0, 0)), pov, output_shape(lf, out_height),
+                   aperture, want_var, gather=True)
+
+
+@pytest.mark.parametrize("cam", _GRIDS)
+@pytest.mark.parametrize("pov, out_height, aperture", [((0, 0), None, 1.0), ((-3, 2.5), 37, 0.5),
+                                                       ((2, 1), 130, 2.0)])
+def test_scatter_equals_reference_on_every_grid(cam, pov, out_height, aperture):
+    img = _raw((96, 120, 3), seed=5)
+    lf = light_field(img, cam)
+    ps = np.random.default_rng(6).uniform(1.5, 9, lf.grid_shape)
+    for p in (ps, 4.0):
+        a = project_blend(lf, p, pov=pov, out_height=out_height, aperture=aperture)
+        b = project_blend_reference(lf, p, pov=pov, out_height=out_height, aperture=aperture)
+        assert np.abs(a - b).max() <= 1e-5
+
+
+@pytest.mark.parametrize("cam", _GRIDS[::2])
+@pytest.mark.parametrize("channels", [None, 1, 2, 3, 4])
+def test_scatter_equals_gather_weights_and_variance(cam, channels):
+    shape = (96, 120) if channels is None else (96, 120, channels)
+    lf = light_field(_raw(shape, seed=7), cam)
+    ps = np.random.default_rng(8).uniform(2, 8, lf.grid_shape)
+    img, w, var = project_blend(lf, ps, pov=(1.5, -1.0), out_height=60, return_weights=True,
+                                return_variance=True)
+    g_img, g_w, g_var = _gather(lf, ps, pov=(1.5, -1.0), out_height=60, want_var=True)
+    assert w.shape == var.shape == (60, img.shape[1]) and (w > 0).mean() > 0.9
+    np.testing.assert_allclose(w, g_w, rtol=1e-6)
+    if channels is None or channels <= 3:  # the gather sums channels 3+ into one
+        np.testing.assert_allclose(img, g_img[..., 0] if channels is None else g_img, atol=1e-6)
+        np.testing.assert_allclose(var, g_var, atol=1e-6)
+    only_img = project_blend(lf, ps, pov=(1.5, -1.0), out_height=60)
+    np.testing.assert_array_equal(only_img, img)  # the variance path gives the same image
+    if channels is not None and channels > 1:
+        ref = project_blend_reference(lf, ps, pov=(1.5, -1.0), out_height=60)
+        assert np.abs(img - ref).max() <= 1e-5
+
+
+def test_scatter_extreme_patch_sizes_and_output_sizes():
+    lf = light_field(_raw((96, 120, 3), seed=9), Camera(pitch_x=12))
+    for p, oh in [(0.4, 40), (11.9, 40), (25.0, 96), (3.0, 5), (3.0, 400)]:
+        a = project_blend(lf, p, out_height=oh)
+        b = project_blend_reference(lf, p, out_height=oh)
+        assert np.abs(a - b).max() <= 1e-5, (p, oh)
+
+
+@pytest.mark.parametrize("serial_pairs", [0, 10**12])  # parallel, serial
+def test_scatter_does_not_depend_on_the_thread_count(monkeypatch, serial_pairs):
+    import numba
+
+    from holo2d.render import projection
+    monkeypatch.setattr(projection, "_SERIAL_PAIRS", serial_pairs)
+    lf = light_field(_raw((180, 240, 3), seed=10), Camera(pitch_x=12, grid="hex"))
+    ps = np.random.default_rng(11).uniform(2, 8, lf.grid_shape)
+    n = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = project_blend(lf, ps, out_height=170, return_weights=True, return_variance=True)
+    finally:
+        numba.set_num_threads(n)
+    many = project_blend(lf, ps, out_height=170, return_weights=True, return_variance=True)
+    for x, y in zip(one, many):
+        np.testing.assert_array_equal(x, y)
+    ref = project_blend_reference(lf, ps, out_height=170)
+    assert np.abs(many[0] - ref).max() <= 1e-5
