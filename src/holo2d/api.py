@@ -185,5 +185,5 @@ def anaglyph(left: np.ndarray, right: np.ndarray) -> np.ndarray:
         return np.repeat(a[..., None], 3, axis=2) if a.ndim == 2 else a
     left, right = rgb(left), rgb(right)
     out = right.copy()
-    out[..., 0] = left[..., 0] if left.ndim == 3 else left
+    out[..., 0] = left[..., 0]
     return out
