@@ -23,7 +23,7 @@ READ_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
 WRITE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp")
 
 __all__ = ["read_image", "write_image", "read_sequence", "sequence_paths",
-           "atomic_write", "check_output_path", "to_float"]
+           "atomic_write", "check_output_path", "to_float", "read_text"]
 
 
 def to_float(array) -> np.ndarray:
@@ -114,7 +114,7 @@ def read_image(path) -> np.ndarray:
         raw = _decode(path)
     except InputError:
         raise
-    except Exception as exc:  # decoders raise many types for corrupt data
+    except Exception:  # decoders raise many types for corrupt data
         raise InputError(f"cannot read '{path}': not a valid or complete "
                          f"{path.suffix.lstrip('.').upper()} image; "
                          "re-export or re-download the file") from None
@@ -122,6 +122,24 @@ def read_image(path) -> np.ndarray:
         return to_float(raw)
     except InputError as exc:
         raise InputError(f"cannot use '{path}': {exc}") from None
+
+
+def read_text(path, what: str, expect: str, save_as: str = "UTF-8") -> str:
+    """Read a UTF-8 text file (a BOM is dropped), with one-line errors.
+
+    ``what`` names the file in messages ("votes file"), ``expect`` says what
+    to give instead ("a CSV with the header subject,image,vote") and
+    ``save_as`` how to re-save a file that is not UTF-8.
+    """
+    path = Path(path)
+    try:
+        return path.read_bytes().decode("utf-8-sig")
+    except FileNotFoundError:
+        raise InputError(f"{what} {path} not found; give {expect}") from None
+    except IsADirectoryError:
+        raise InputError(f"{what} {path} is a folder; give {expect.split(' with ')[0]}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{what} {path} is not UTF-8 text; save it as {save_as}") from None
 
 
 def check_output_path(out, inputs=()) -> Path:

@@ -486,16 +486,9 @@ def read_scores(path):
     list of dict
         Checked by :func:`normalise_records`.
     """
+    from holo2d.io import read_text
     path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"scores file {path} not found; give a JSON or CSV file of "
-                         "score records") from None
-    except IsADirectoryError:
-        raise InputError(f"scores file {path} is a folder; give a JSON or CSV file") from None
-    except UnicodeDecodeError:
-        raise InputError(f"scores file {path} is not UTF-8 text; save it as UTF-8") from None
+    text = read_text(path, "scores file", "a JSON or CSV file with score records")
     if path.suffix.lower() == ".json" or text.lstrip().startswith(("[", "{")):
         try:
             records = json.loads(text)

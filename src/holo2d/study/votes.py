@@ -87,16 +87,10 @@ def read_votes(path, scale="auto"):
         whole number of the scale, an ``excluded`` other than 0/1, the same
         subject and image twice, two methods for one image, or no vote.
     """
+    from holo2d.io import read_text
     path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(f"votes file {path} not found; give a CSV with the header "
-                         "subject,image,vote") from None
-    except IsADirectoryError:
-        raise InputError(f"votes file {path} is a folder; give a CSV file") from None
-    except UnicodeDecodeError:
-        raise InputError(f"votes file {path} is not UTF-8 text; save it as a UTF-8 CSV") from None
+    text = read_text(path, "votes file", "a CSV file with the header subject,image,vote",
+                     save_as="a UTF-8 CSV")
     return parse_votes(text, scale=scale, source=str(path))
 
 
