@@ -139,3 +139,28 @@ def test_option_a_method_does_not_take_is_refused(cli, raw, tmp_path, capsys):
     _one_line_error(capsys, "method 'sspbe' does not take the option 'bayer'; "
                             "drop it or choose a method that does")
     assert not out.exists()
+
+
+def test_command_list_is_each_commands_own_help():
+    from holo2d.cli import SUBCOMMANDS, _LazyGroup
+    for name, (_, listed) in SUBCOMMANDS.items():
+        cmd = _LazyGroup._load(name)
+        assert cmd is not None, name
+        assert cmd.get_short_help_str(limit=1000) == listed, name
+
+
+def test_import_and_top_level_help_load_no_numerical_stack():
+    """``import holo2d`` and ``holo2d --help`` stay free of numba / scipy / scikit-image."""
+    import subprocess
+    import sys
+    code = ("import sys, contextlib, io\n"
+            "import holo2d\n"
+            "from holo2d.cli import main\n"
+            "with contextlib.redirect_stdout(io.StringIO()):\n"
+            "    try:\n"
+            "        main(['--help'])\n"
+            "    except SystemExit:\n"
+            "        pass\n"
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'numba', 'scipy', 'skimage'}))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.strip().splitlines()[-1] == "[]", r.stdout

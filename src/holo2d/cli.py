@@ -16,30 +16,43 @@ import click
 
 from holo2d.errors import InputError
 
-#: subcommand name -> "module:attribute" of its click command
+#: subcommand name -> ("module:attribute" of its click command, its one-line help).
+#: The help is kept here so that ``holo2d --help`` lists the commands without
+#: importing them (tests/test_cli_extract.py checks it matches each command).
 SUBCOMMANDS = {
-    "extract": "holo2d._cli_extract:extract",
-    "calibrate": "holo2d.calibrate:calibrate_command",
-    "synth": "holo2d.synth:synth_command",
-    "metrics": "holo2d.metrics.cli:metrics_command",
-    "study": "holo2d.study.cli:study_command",
-    "acr": "holo2d.acr.cli:acr_group",
+    "extract": ("holo2d._cli_extract:extract",
+                "Extract 2D image(s) from a holoscopic image RAW."),
+    "calibrate": ("holo2d.calibrate:calibrate_command",
+                  "Detect the micro-lens grid of RAW: pitch, offset, rotation, grid, inversion, crop."),
+    "synth": ("holo2d.synth:synth_command",
+              "Render a synthetic holoscopic SCENE with its ground truth into DIR."),
+    "metrics": ("holo2d.metrics.cli:metrics_command",
+                "Rate 2D images with NIQE, BRISQUE and AQI (and PSNR/SSIM, seam index)."),
+    "study": ("holo2d.study.cli:study_command",
+              "The evaluation study of the thesis (chapters 5-6), rerunnable."),
+    "acr": ("holo2d.acr.cli:acr_group",
+            "Subjective ACR tests (ITU-T P.910, thesis §5.3) in a browser."),
 }
 
 
 class _LazyGroup(click.Group):
     def list_commands(self, ctx):
-        return [name for name in SUBCOMMANDS if self._load(name) is not None]
+        return list(SUBCOMMANDS)
 
     def get_command(self, ctx, name):
         return self._load(name)
 
+    def format_commands(self, ctx, formatter):
+        """List the subcommands from :data:`SUBCOMMANDS`, importing none of them."""
+        with formatter.section("Commands"):
+            formatter.write_dl([(name, help_) for name, (_, help_) in SUBCOMMANDS.items()])
+
     @staticmethod
     def _load(name):
-        target = SUBCOMMANDS.get(name)
-        if target is None:
+        entry = SUBCOMMANDS.get(name)
+        if entry is None:
             return None
-        module, attr = target.split(":")
+        module, attr = entry[0].split(":")
         try:
             return getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError):

@@ -21,9 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from holo2d.camera import LightField
+from holo2d.errors import InputError
 from holo2d.methods import register
-from holo2d.patches import disparity, estimator, optimise_patch_sizes, similarity_map
-from holo2d.render.projection import project_blend
 
 __all__ = ["dapbe", "DapbeResult"]
 
@@ -111,11 +110,15 @@ def dapbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediat
     >>> dapbe(light_field(raw, Camera(pitch_x=30)), out_height=60).shape
     (60, 75)
     """
+    # The numba kernels load here, not at import: ``import holo2d`` and the
+    # CLI's start stay free of numba's start-up (docs/benchmarks.md).
+    from holo2d.patches import disparity, estimator, optimise_patch_sizes, similarity_map
+    from holo2d.render.projection import project_blend
+
     pov = (float(pov[0]), float(pov[1]))
     if patch_map is not None:
         ps = np.asarray(patch_map, np.float64)
         if ps.shape != lf.grid_shape:
-            from holo2d.errors import InputError
             raise InputError(f"patch map of shape {ps.shape} does not match the "
                              f"{lf.grid_shape} micro-images")
         image = project_blend(lf, ps, pov=pov, out_height=out_height, aperture=aperture)

@@ -21,6 +21,9 @@ from holo2d.errors import InputError
 
 READ_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
 WRITE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp")
+#: zlib level of written PNGs: 4 encodes a 1080p RGB image about 4x faster than
+#: the default 6 for files about 7 % larger (docs/benchmarks.md, "Whole command").
+PNG_LEVEL = 4
 
 __all__ = ["read_image", "write_image", "read_sequence", "sequence_paths",
            "atomic_write", "check_output_path", "to_float", "read_text"]
@@ -186,16 +189,23 @@ def atomic_write(path, data: bytes) -> None:
 
 
 def _quantise(image: np.ndarray, bits: int) -> np.ndarray:
+    """Round a [0, 1] image to 8- or 16-bit levels (values outside are clipped).
+
+    The arithmetic runs in place on one float32 copy: exact for every level of
+    either depth (a level ``v`` read back as ``v / top`` returns to ``v``).
+    """
     a = np.asarray(image)
     if np.issubdtype(a.dtype, np.integer):
         if bits == 8 and a.dtype == np.uint8 or bits == 16 and a.dtype == np.uint16:
             return a
         a = to_float(a)
-    a = np.asarray(a, dtype=np.float64)
-    if not np.isfinite(a).all():
-        raise InputError("cannot write an image with NaN or infinite values")
     top = 255 if bits == 8 else 65535
-    return np.round(np.clip(a, 0.0, 1.0) * top).astype(np.uint8 if bits == 8 else np.uint16)
+    scaled = np.multiply(a, np.float32(top), dtype=np.float32)
+    if not np.isfinite(scaled).all():
+        raise InputError("cannot write an image with NaN or infinite values")
+    np.clip(scaled, 0.0, top, out=scaled)
+    np.rint(scaled, out=scaled)
+    return scaled.astype(np.uint8 if bits == 8 else np.uint16)
 
 
 def encode_image(image, suffix: str, bits: int = 8) -> bytes:
@@ -208,7 +218,7 @@ def encode_image(image, suffix: str, bits: int = 8) -> bytes:
     q = _quantise(image, bits)
     if suffix == ".png":
         import imagecodecs
-        return imagecodecs.png_encode(q, level=6)
+        return imagecodecs.png_encode(q, level=PNG_LEVEL)
     if suffix in (".tif", ".tiff"):
         import io as _io
         import tifffile

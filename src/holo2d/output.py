@@ -7,7 +7,6 @@ black bars (when narrower) to the aspect of the holoscopic image.
 from __future__ import annotations
 
 import numpy as np
-from skimage.transform import resize
 
 from holo2d.errors import InputError
 
@@ -25,6 +24,8 @@ def scale_to_height(image: np.ndarray, height: int) -> np.ndarray:
     width = max(1, int(round(w * height / h)))
     if (h, w) == (height, width):
         return image.astype(np.float32, copy=False)
+    from skimage.transform import resize  # lazy: heavy import, rarely needed
+
     out = resize(image, (height, width) + image.shape[2:], order=1, mode="edge",
                  anti_aliasing=height < h, preserve_range=True)
     return out.astype(np.float32)

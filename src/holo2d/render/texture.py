@@ -14,7 +14,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.ndimage import map_coordinates
 
 from holo2d.camera import LightField
 from holo2d.errors import InputError
@@ -136,6 +135,8 @@ def _upsample_bicubic(view: np.ndarray, factor: int) -> np.ndarray:
     yy = (np.arange(L * factor) + 0.5) / factor - 0.5
     xx = (np.arange(K * factor) + 0.5) / factor - 0.5
     Y, X = np.meshgrid(yy, xx, indexing="ij")
+    from scipy.ndimage import map_coordinates  # lazy: heavy import, VSBe only
+
     return np.stack([map_coordinates(view[..., c], [Y, X], order=3, mode="nearest")
                      for c in range(C)], axis=-1)
 
