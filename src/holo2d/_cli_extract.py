@@ -76,9 +76,10 @@ def _output_name(out: Path, tag: str) -> Path:
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
-@click.argument("raw", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", "out", required=True, type=click.Path(dir_okay=False),
-              help="Output image (.png, .tif, .bmp).")
+@click.argument("raw", type=click.Path())
+@click.option("-o", "--output", "out", required=True, type=click.Path(),
+              help="Output image (.png, .tif, .bmp); for a video or frame sequence RAW, "
+                   "a folder or a video file (.mp4, .mkv, ...).")
 @click.option("-m", "--method", default="dapbe", show_default=True,
               help="ave, vsbe, sspe, sspbe, dme, dbe or dapbe.")
 @click.option("--camera", type=click.Path(dir_okay=False), help="Camera TOML file (SPEC §2).")
@@ -116,6 +117,11 @@ def extract(raw, out, method, camera, pitch, pitch_x, pitch_y, offset, rotation,
             stereo, side_by_side, anaglyph, views, view_step, save_camera):
     """Extract 2D image(s) from a holoscopic image RAW.
 
+    RAW may also be a holoscopic video (.mp4, .mov, .mkv, .avi, .webm), a
+    folder of frames or a quoted glob ('frames/*.png'): every frame is
+    extracted with one camera, into a folder or a video file; a stopped run
+    resumes when the same command is given again.
+
     \b
     Examples:
       holo2d extract raw.png -o out.png                       (detect grid, DAPBe)
@@ -123,14 +129,20 @@ def extract(raw, out, method, camera, pitch, pitch_x, pitch_y, offset, rotation,
       holo2d extract raw.png -o f.png --method sspbe --patch 6:14:0.5 --camera cam.toml
       holo2d extract raw.png -o s.png --camera cam.toml --stereo 6 --anaglyph
       holo2d extract raw.png -o v.png --camera cam.toml --views 3x3 --view-step 4
+      holo2d extract shot.mp4 -o shot_2d.mp4 --camera cam.toml       (video)
+      holo2d extract 'frames/*.png' -o frames_2d/ --pitch 28        (sequence)
     """
     from holo2d import api
     from holo2d.io import check_output_path, write_image
 
     opts = dict(pitch=pitch, pitch_x=pitch_x, pitch_y=pitch_y, offset=offset, rotation=rotation,
                 grid=grid, inverted=inverted, rotate180=rotate180, crop=crop, camera=camera)
+    from holo2d.sequence import is_sequence
+
     out = Path(out)
-    check_output_path(out, [raw])
+    sequence = is_sequence(raw)
+    if not sequence:
+        check_output_path(out, [raw])
     if patch_map:
         pm = Path(patch_map)
         if pm.suffix.lower() != ".npy":
@@ -157,6 +169,11 @@ def extract(raw, out, method, camera, pitch, pitch_x, pitch_y, offset, rotation,
         options["aperture"] = aperture
     if bayer is not None:
         options["bayer"] = bayer
+    if sequence:
+        _extract_sequence(raw, out, method, _camera_from_options(opts), pov_xy, patches,
+                          options, height, fit, int(bits), stereo, grid_views, view_step,
+                          side_by_side or anaglyph, patch_map, save_camera)
+        return
 
     image = api.read(raw)
     cam = _camera_from_options(opts)
@@ -196,6 +213,32 @@ def extract(raw, out, method, camera, pitch, pitch_x, pitch_y, offset, rotation,
         click.echo(str(patch_map))
     if save_camera:
         lf.camera.save(save_camera)
+
+
+def _extract_sequence(raw, out, method, cam, pov_xy, patches, options, height, fit, bits,
+                      stereo, grid_views, view_step, combined, patch_map, save_camera):
+    """``extract`` on a video or frame sequence (:func:`holo2d.sequence.extract_sequence`)."""
+    from holo2d import api
+    from holo2d.sequence import extract_sequence
+
+    if patches is not None and len(patches) > 1:
+        raise InputError("a --patch range gives several images per frame; give one M for a "
+                         "video or sequence")
+    if combined:
+        raise InputError("--side-by-side and --anaglyph work on single images; extract the "
+                         "left and right videos with --stereo and combine them")
+    if patch_map:
+        raise InputError("--patch-map works on single images; extract one frame to see its map")
+    views = api.view_povs(stereo, grid_views, view_step, pov_xy)
+    res = extract_sequence(raw, out, cam, method, views=views,
+                           patch=None if patches is None else patches[0], height=height,
+                           fit=fit, bits=bits, **options)
+    if res.resumed:
+        log.info("%d frames were already extracted; %d more now", res.resumed, res.written)
+    for path in res.outputs:
+        click.echo(str(path))
+    if save_camera:
+        res.camera.save(save_camera)
 
 
 def write_patch_map(path: Path, pmap: np.ndarray, inputs=()) -> None:

@@ -9,6 +9,7 @@ overwritten.
 """
 from __future__ import annotations
 
+import contextlib
 import glob
 import os
 import tempfile
@@ -26,7 +27,7 @@ WRITE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp")
 PNG_LEVEL = 4
 
 __all__ = ["read_image", "write_image", "read_sequence", "sequence_paths",
-           "atomic_write", "check_output_path", "to_float", "read_text"]
+           "atomic_write", "atomic_path", "check_output_path", "to_float", "read_text"]
 
 
 def to_float(array) -> np.ndarray:
@@ -166,16 +167,21 @@ def check_output_path(out, inputs=()) -> Path:
     return out
 
 
-def atomic_write(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename."""
+@contextlib.contextmanager
+def atomic_path(path, suffix: str = ".part") -> Iterator[Path]:
+    """A temporary path beside ``path`` that becomes ``path`` when the block succeeds.
+
+    The caller writes the file at the yielded path (by any library); on
+    success it gets a normal file's mode and is renamed over ``path`` in one
+    step, on any error (a full disk included) it is removed, so ``path`` is
+    never left half-written.
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part",
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix,
                                dir=path.parent if str(path.parent) else ".")
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        yield Path(tmp)
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give a normal file's mode
@@ -186,6 +192,14 @@ def atomic_write(path, data: bytes) -> None:
         except FileNotFoundError:
             pass
         raise
+
+
+def atomic_write(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
 
 
 def _quantise(image: np.ndarray, bits: int) -> np.ndarray:

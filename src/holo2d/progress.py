@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import sys
 
-from tqdm.auto import tqdm
-
 _state = {"quiet": False}
 
 
@@ -21,5 +19,7 @@ def set_quiet(quiet: bool) -> None:
 def progress(iterable=None, *, total=None, desc=None, unit="it"):
     """Wrap ``iterable`` in a progress bar on stderr when that is a terminal."""
     disable = _state["quiet"] or not sys.stderr.isatty()
+    from tqdm import tqdm  # imported on use: a command without a bar does not pay for it
+
     return tqdm(iterable, total=total, desc=desc, unit=unit, disable=disable,
                 file=sys.stderr, leave=False, dynamic_ncols=True)

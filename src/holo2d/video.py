@@ -1,0 +1,204 @@
+"""Reading and writing holoscopic and 2D video files (thesis §7.2.1, video).
+
+Video files go through PyAV (FFmpeg's libraries).  In memory a frame is what
+:mod:`holo2d.io` gives for an image: ``float32`` RGB in [0, 1], shaped
+``(H, W, 3)``.  A damaged or truncated file is reported as one
+:class:`~holo2d.errors.InputError` naming the frame where decoding stopped;
+writing is atomic (a temporary file in the target folder, then a rename).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterable, Iterator, NamedTuple
+
+import numpy as np
+
+from holo2d.errors import InputError
+from holo2d.io import _quantise, atomic_path
+
+VIDEO_SUFFIXES = (".mp4", ".mov", ".m4v", ".mkv", ".avi", ".webm")
+
+__all__ = ["VIDEO_SUFFIXES", "is_video", "VideoInfo", "video_info", "read_video", "write_video"]
+
+
+def is_video(path) -> bool:
+    """Whether ``path`` names a video file (by its suffix)."""
+    return Path(str(path)).suffix.lower() in VIDEO_SUFFIXES
+
+
+def _open(path: Path):
+    import av
+
+    if not path.exists():
+        raise InputError(f"cannot read '{path}': file not found; check the path")
+    if path.stat().st_size == 0:
+        raise InputError(f"cannot read '{path}': the file is empty")
+    try:
+        container = av.open(str(path))
+    except av.FFmpegError:
+        raise InputError(f"cannot read '{path}': not a valid or complete video file "
+                         "(truncated or damaged?); re-export or re-download it") from None
+    if not container.streams.video:
+        container.close()
+        raise InputError(f"cannot read '{path}': the file holds no video stream")
+    return container
+
+
+class VideoInfo(NamedTuple):
+    """Frame count (0 when the container does not say), rate and size of a video."""
+
+    frames: int
+    fps: float
+    width: int
+    height: int
+
+
+def video_info(path) -> VideoInfo:
+    """Frame count (as the container states it), frame rate and size of a video."""
+    path = Path(path)
+    with _open(path) as container:
+        stream = container.streams.video[0]
+        rate = stream.average_rate or stream.guessed_rate or 25
+        return VideoInfo(int(stream.frames or 0), float(rate), int(stream.width), int(stream.height))
+
+
+def read_video(path, start: int = 0) -> Iterator[np.ndarray]:
+    """Iterate over the frames of a video file, one in memory at a time.
+
+    Parameters
+    ----------
+    path : str or Path
+        An MP4, MOV, MKV, AVI or WebM file.
+    start : int
+        Index of the first frame to yield (earlier frames are decoded and
+        dropped: exact for every codec, unlike a seek).
+
+    Yields
+    ------
+    frame : (H, W, 3) float32 array
+        RGB in [0, 1]; 8-bit video is divided by 255, deeper video by 65535.
+
+    Raises
+    ------
+    InputError
+        When the file is missing, not a video, or ends (damaged or truncated)
+        before the number of frames its container announces.
+    """
+    import av
+
+    path = Path(path)
+    with _open(path) as container:
+        stream = container.streams.video[0]
+        stream.thread_type = "AUTO"
+        announced = int(stream.frames or 0)
+        deep = (stream.format is not None and stream.format.components
+                and max(c.bits for c in stream.format.components) > 8)
+        fmt, top = ("rgb48le", 65535.0) if deep else ("rgb24", 255.0)
+        index = 0
+        try:
+            for frame in container.decode(stream):
+                if index >= start:
+                    yield frame.to_ndarray(format=fmt).astype(np.float32) / np.float32(top)
+                index += 1
+        except av.FFmpegError:
+            raise InputError(f"cannot read '{path}': the video is damaged or truncated after "
+                             f"frame {index}; re-export it, or extract its good frames to "
+                             "images first") from None
+        if announced and index < announced:
+            raise InputError(f"cannot read '{path}': the video ends after {index} of its "
+                             f"{announced} frames (truncated?); re-export or re-download it")
+
+
+def _even(frame: np.ndarray) -> np.ndarray:
+    """Pad a frame to even width and height (4:2:0 video) by repeating its last row/column."""
+    h, w = frame.shape[:2]
+    pad = ((0, h % 2), (0, w % 2)) + ((0, 0),) * (frame.ndim - 2)
+    return np.pad(frame, pad, mode="edge") if h % 2 or w % 2 else frame
+
+
+def write_video(path, frames: Iterable[np.ndarray], fps: float = 25.0, *, crf: int = 18,
+                lossless: bool = False, inputs=()) -> int:
+    """Encode 2D frames as a video file, atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file; ``.mp4``, ``.mov``, ``.m4v`` and ``.mkv`` get H.264
+        (libx264, 4:2:0, constant quality ``crf``), falling back to MPEG-4
+        part 2 where libx264 is missing; ``.avi`` gets MPEG-4 part 2 and
+        ``.webm`` VP9.
+    frames : iterable of (H, W[, 3]) arrays
+        Float in [0, 1] or uint8, all the same size.  Odd sizes are padded
+        by one repeated row/column (4:2:0 needs even sizes).
+    fps : float
+        Frame rate.
+    crf : int
+        Quality for H.264 / VP9 (0 .. 51; 18 is visually lossless, but 4:2:0
+        halves the colour resolution at any ``crf``).
+    lossless : bool
+        FFV1 in full-resolution RGB (``.mkv`` or ``.avi`` only): every 8-bit
+        value survives, e.g. for holoscopic frames, whose micro-image edges
+        4:2:0 colour would blur.
+    inputs : sequence of paths
+        Files that must not be overwritten.
+
+    Returns
+    -------
+    int
+        The number of frames written.
+    """
+    import av
+    from fractions import Fraction
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in VIDEO_SUFFIXES:
+        raise InputError(f"cannot write '{path}': not a video type; use one of "
+                         f"{', '.join(VIDEO_SUFFIXES)}")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError(f"cannot write '{path}': folder '{parent}' does not exist; create it first")
+    for inp in inputs:
+        if inp is not None and Path(inp).resolve() == path.resolve():
+            raise InputError(f"cannot write '{path}': it is the input file; choose another output path")
+    if lossless and suffix not in (".mkv", ".avi"):
+        raise InputError(f"cannot write '{path}' losslessly: FFV1 needs a .mkv or .avi file")
+    if lossless:
+        codec = "ffv1"
+    elif suffix == ".webm":
+        codec = "libvpx-vp9"
+    elif suffix == ".avi" or "libx264" not in av.codecs_available:
+        codec = "mpeg4"
+    else:
+        codec = "libx264"
+    count = 0
+    with atomic_path(path, suffix=f".part{suffix}") as tmp:
+        with av.open(str(tmp), "w", format={".mov": "mov", ".m4v": "mp4"}.get(suffix)) as container:
+            stream = None
+            for frame in frames:
+                q = _as_rgb8(frame) if lossless else _even(_as_rgb8(frame))
+                if stream is None:
+                    stream = container.add_stream(codec, rate=Fraction(fps).limit_denominator(1001))
+                    stream.width, stream.height = q.shape[1], q.shape[0]
+                    stream.pix_fmt = "bgr0" if lossless else "yuv420p"
+                    if codec != "ffv1":
+                        stream.options = ({"qscale": "2"} if codec == "mpeg4"
+                                          else {"crf": str(int(crf))})
+                elif (q.shape[1], q.shape[0]) != (stream.width, stream.height):
+                    raise InputError(f"frame {count} is {q.shape[1]}x{q.shape[0]}, the video "
+                                     f"{stream.width}x{stream.height}; give frames of one size")
+                for packet in stream.encode(av.VideoFrame.from_ndarray(q, format="rgb24")):
+                    container.mux(packet)
+                count += 1
+            if stream is None:
+                raise InputError(f"cannot write '{path}': no frames to write")
+            for packet in stream.encode():
+                container.mux(packet)
+    return count
+
+
+def _as_rgb8(frame) -> np.ndarray:
+    q = _quantise(np.asarray(frame), 8)
+    if q.ndim == 2:
+        q = np.repeat(q[..., None], 3, axis=2)
+    return np.ascontiguousarray(q)
