@@ -174,9 +174,8 @@ def test_scatter_equals_gather_weights_and_variance(cam, channels):
     g_img, g_w, g_var = _gather(lf, ps, pov=(1.5, -1.0), out_height=60, want_var=True)
     assert w.shape == var.shape == (60, img.shape[1]) and (w > 0).mean() > 0.9
     np.testing.assert_allclose(w, g_w, rtol=1e-6)
-    if channels is None or channels <= 3:  # the gather sums channels 3+ into one
-        np.testing.assert_allclose(img, g_img[..., 0] if channels is None else g_img, atol=1e-6)
-        np.testing.assert_allclose(var, g_var, atol=1e-6)
+    np.testing.assert_allclose(img, g_img[..., 0] if channels is None else g_img, atol=1e-6)
+    np.testing.assert_allclose(var, g_var, atol=1e-6)
     only_img = project_blend(lf, ps, pov=(1.5, -1.0), out_height=60)
     np.testing.assert_array_equal(only_img, img)  # the variance path gives the same image
     if channels is not None and channels > 1:

@@ -114,8 +114,7 @@ def _blend_kernel_gather(image, centres, bounds, ps, ps_pix, xs, ys, grid_origin
 
     Serves ``pixel_patch_size`` (``ps_pix`` non-empty: the patch size of
     each output pixel); with ``ps`` alone it is the scatter kernel's
-    baseline and independent check.  Up to 3 channels (a fourth and later
-    ones are summed into the third).
+    baseline and independent check.  Any number of channels.
     """
     H, W, C = image.shape
     L, K = ps.shape
@@ -126,6 +125,7 @@ def _blend_kernel_gather(image, centres, bounds, ps, ps_pix, xs, ys, grid_origin
     cut = _TRUNCATE * _TRUNCATE
     for i in numba.prange(h):
         Y = ys[i]
+        acc = np.empty(C)
         for j in range(w):
             X = xs[j]
             # approximate grid index of X: inverse of c = origin + A @ (k, l)
@@ -133,9 +133,7 @@ def _blend_kernel_gather(image, centres, bounds, ps, ps_pix, xs, ys, grid_origin
             dy = Y - grid_origin[1]
             kf = grid_inv[0, 0] * dx + grid_inv[0, 1] * dy
             lf_ = grid_inv[1, 0] * dx + grid_inv[1, 1] * dy
-            acc0 = 0.0
-            acc1 = 0.0
-            acc2 = 0.0
+            acc[:] = 0.0
             sq = 0.0
             wt = 0.0
             p_pix = ps_pix[i, j] if per_pixel else 0.0
@@ -181,22 +179,15 @@ def _blend_kernel_gather(image, centres, bounds, ps, ps_pix, xs, ys, grid_origin
                         val = (1 - b) * sa + b * sb
                         if want_var:
                             sq += wgt * val * val
-                        if c == 0:
-                            acc0 += wgt * val
-                        elif c == 1:
-                            acc1 += wgt * val
-                        else:
-                            acc2 += wgt * val
+                        acc[c] += wgt * val
                     wt += wgt
             wsum[i, j] = wt
             if wt > 0:  # Eq. 27-28
-                out[i, j, 0] = acc0 / wt
-                if C > 1:
-                    out[i, j, 1] = acc1 / wt
-                if C > 2:
-                    out[i, j, 2] = acc2 / wt
+                m2 = 0.0
+                for c in range(C):
+                    out[i, j, c] = acc[c] / wt
+                    m2 += acc[c] * acc[c]
                 if want_var:
-                    m2 = acc0 * acc0 + acc1 * acc1 + acc2 * acc2
                     var[i, j] = max(0.0, (sq - m2 / wt) / (wt * C))
 
 
