@@ -146,16 +146,17 @@ def read_text(path, what: str, expect: str, save_as: str = "UTF-8") -> str:
         raise InputError(f"{what} {path} is not UTF-8 text; save it as {save_as}") from None
 
 
-def check_output_path(out, inputs=()) -> Path:
+def check_output_path(out, inputs=(), suffixes=WRITE_SUFFIXES) -> Path:
     """Validate an output path before any work is done.
 
-    Refuses an unknown suffix, a folder that does not exist, and a path that
-    is one of the ``inputs`` (holo2d never overwrites its input).
+    Refuses a suffix not in ``suffixes`` (default the image types), a folder
+    that does not exist, and a path that is one of the ``inputs`` (holo2d
+    never overwrites its input).
     """
     out = Path(out)
-    if out.suffix.lower() not in WRITE_SUFFIXES:
+    if out.suffix.lower() not in suffixes:
         raise InputError(f"cannot write '{out}': unsupported output type '{out.suffix}'; "
-                         f"use one of {', '.join(WRITE_SUFFIXES)}")
+                         f"use one of {', '.join(suffixes)}")
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise InputError(f"cannot write '{out}': folder '{parent}' does not exist; create it first")

@@ -14,7 +14,7 @@ from typing import Iterable, Iterator, NamedTuple
 import numpy as np
 
 from holo2d.errors import InputError
-from holo2d.io import _quantise, atomic_path
+from holo2d.io import _quantise, atomic_path, check_output_path
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".m4v", ".mkv", ".avi", ".webm")
 
@@ -150,17 +150,8 @@ def write_video(path, frames: Iterable[np.ndarray], fps: float = 25.0, *, crf: i
     import av
     from fractions import Fraction
 
-    path = Path(path)
+    path = check_output_path(path, inputs, suffixes=VIDEO_SUFFIXES)
     suffix = path.suffix.lower()
-    if suffix not in VIDEO_SUFFIXES:
-        raise InputError(f"cannot write '{path}': not a video type; use one of "
-                         f"{', '.join(VIDEO_SUFFIXES)}")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise InputError(f"cannot write '{path}': folder '{parent}' does not exist; create it first")
-    for inp in inputs:
-        if inp is not None and Path(inp).resolve() == path.resolve():
-            raise InputError(f"cannot write '{path}': it is the input file; choose another output path")
     if lossless and suffix not in (".mkv", ".avi"):
         raise InputError(f"cannot write '{path}' losslessly: FFV1 needs a .mkv or .avi file")
     if lossless:
