@@ -27,17 +27,25 @@ _TOL = 1e-6
 
 
 @njit(cache=True, inline="always")
-def _bilinear1(buf, off, h, w, tx, ty):
+def _bilinear_taps(h, w, tx, ty):
+    """The 4 taps (clamped to the ``h x w`` grid) and weights of bilinear sampling at t.
+
+    Pixel centres are at half-integers (SPEC §1): t = (0.5, 0.5) is pixel (0, 0).
+    """
     fx = tx - 0.5
     fy = ty - 0.5
     x0 = math.floor(fx)
     y0 = math.floor(fy)
-    ax = fx - x0
-    ay = fy - y0
     ix0 = min(max(int(x0), 0), w - 1)
     ix1 = min(max(int(x0) + 1, 0), w - 1)
     iy0 = min(max(int(y0), 0), h - 1)
     iy1 = min(max(int(y0) + 1, 0), h - 1)
+    return ix0, ix1, iy0, iy1, fx - x0, fy - y0
+
+
+@njit(cache=True, inline="always")
+def _bilinear1(buf, off, h, w, tx, ty):
+    ix0, ix1, iy0, iy1, ax, ay = _bilinear_taps(h, w, tx, ty)
     r0 = off + iy0 * w
     r1 = off + iy1 * w
     top = buf[r0 + ix0] * (1.0 - ax) + buf[r0 + ix1] * ax
@@ -47,16 +55,7 @@ def _bilinear1(buf, off, h, w, tx, ty):
 
 @njit(cache=True, inline="always")
 def _accumulate(buf, off, h, w, nc, tx, ty, wgt, acc):
-    fx = tx - 0.5
-    fy = ty - 0.5
-    x0 = math.floor(fx)
-    y0 = math.floor(fy)
-    ax = fx - x0
-    ay = fy - y0
-    ix0 = min(max(int(x0), 0), w - 1)
-    ix1 = min(max(int(x0) + 1, 0), w - 1)
-    iy0 = min(max(int(y0), 0), h - 1)
-    iy1 = min(max(int(y0) + 1, 0), h - 1)
+    ix0, ix1, iy0, iy1, ax, ay = _bilinear_taps(h, w, tx, ty)
     w00 = wgt * (1.0 - ax) * (1.0 - ay)
     w01 = wgt * ax * (1.0 - ay)
     w10 = wgt * (1.0 - ax) * ay
@@ -108,16 +107,7 @@ def _m_grad(i, x, y, lf, li, mbuf):
     h = li[i, 1]
     w = li[i, 2]
     sc = lf[i, 2]
-    fx = (x - lf[i, 0]) / sc - 0.5
-    fy = (y - lf[i, 1]) / sc - 0.5
-    x0 = math.floor(fx)
-    y0 = math.floor(fy)
-    ax = fx - x0
-    ay = fy - y0
-    ix0 = min(max(int(x0), 0), w - 1)
-    ix1 = min(max(int(x0) + 1, 0), w - 1)
-    iy0 = min(max(int(y0), 0), h - 1)
-    iy1 = min(max(int(y0) + 1, 0), h - 1)
+    ix0, ix1, iy0, iy1, ax, ay = _bilinear_taps(h, w, (x - lf[i, 0]) / sc, (y - lf[i, 1]) / sc)
     v00 = mbuf[off + iy0 * w + ix0]
     v01 = mbuf[off + iy0 * w + ix1]
     v10 = mbuf[off + iy1 * w + ix0]
