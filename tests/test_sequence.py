@@ -146,6 +146,7 @@ def test_truncated_video_is_one_line_and_no_output(tmp_path, shot, cli, capsys):
 
 @pytest.mark.parametrize("case, expected", [
     ("exists", "already exists; holo2d does not overwrite it"),
+    ("view_exists", "out_right.mp4' already exists; holo2d does not overwrite it"),
     ("into_input", "it holds the input frames"),
     ("is_input", "it is the input; choose another output path"),
     ("no_frames", "no image frames found"),
@@ -160,6 +161,10 @@ def test_bad_sequence_input(tmp_path, frames_dir, cli, capsys, case, expected):
     if case == "exists":
         (tmp_path / "out").mkdir()
         (tmp_path / "out" / "keep.txt").write_text("user data")
+    elif case == "view_exists":
+        (tmp_path / "out_right.mp4").write_bytes(b"user data")
+        args[3] = tmp_path / "out.mp4"
+        args += ["--stereo", "4"]
     elif case == "into_input":
         args[1], args[3] = f"{frames_dir}/*.png", frames_dir
     elif case == "is_input":
@@ -181,7 +186,10 @@ def test_bad_sequence_input(tmp_path, frames_dir, cli, capsys, case, expected):
     assert sorted(p.name for p in frames_dir.iterdir()) == before
     if case == "exists":
         assert (tmp_path / "out" / "keep.txt").read_text() == "user data"
-    assert not (tmp_path / "out.partial").exists()
+    if case == "view_exists":
+        assert (tmp_path / "out_right.mp4").read_bytes() == b"user data"
+        assert not (tmp_path / "out_left.mp4").exists()
+    assert not (tmp_path / "out.partial").exists() and not (tmp_path / "out.mp4.partial").exists()
 
 
 def test_frame_names_of_a_video(tmp_path, shot):

@@ -211,6 +211,10 @@ def extract_sequence(source, output, camera: Camera | None = None, method: str =
         raise InputError("a video file holds 8 bits per channel; write frames to a folder for 16 bits")
     _check_output(out, src)
     tags = [tag for tag, _ in views]
+    for dest in (_video_name(out, tag) for tag in tags) if to_video else ():
+        if dest.exists():
+            raise InputError(f"'{dest}' already exists; holo2d does not overwrite it: "
+                             "choose a new output name or remove it")
     settings = {"method": method, "views": [[t, list(p)] for t, p in views], "patch": patch,
                 "height": height, "fit": fit, "bits": bits if not to_video else 8,
                 "options": options}
@@ -304,9 +308,6 @@ def _publish(work: Path, out: Path, src: FrameSource, tags, to_video: bool, fps:
     outputs = []
     for tag in tags:
         dest = _video_name(out, tag)
-        if dest.exists():
-            raise InputError(f"'{dest}' already exists; holo2d does not overwrite it: "
-                             "choose a new output name or remove it")
         write_video(dest, (read_image(_frame_file(work, n, tag)) for n in src.names), fps,
                     crf=crf, inputs=[src.source])
         outputs.append(dest)
