@@ -21,13 +21,16 @@ __version__ = "0.1.0"
 
 __all__ = ["Camera", "LightField", "light_field", "read", "read_image", "read_sequence",
            "write_image", "prepare", "render", "extract", "InputError", "dapbe",
-           "calibrate", "methods"]
+           "calibrate", "methods", "extract_sequence"]
 
 
 def __getattr__(name):  # lazy: heavy or optional parts load on first use
     if name == "calibrate":
         from holo2d.calibrate import calibrate
         return calibrate
+    if name == "extract_sequence":
+        from holo2d.sequence import extract_sequence
+        return extract_sequence
     if name == "methods":
         import holo2d.methods as methods
         return methods
