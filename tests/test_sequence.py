@@ -37,7 +37,7 @@ def frames_dir(tmp_path, shot):
 
 def test_each_frame_is_the_single_image_extraction_and_follows_the_depth(tmp_path, frames_dir, shot):
     res = extract_sequence(frames_dir, tmp_path / "out", CAM, height=HEIGHT)
-    assert res.written == 3 and res.resumed == 0 and res.outputs == [tmp_path / "out"]
+    assert res.written == 3 and res.already_done == 0 and res.outputs == [tmp_path / "out"]
     names = sorted(p.name for p in (tmp_path / "out").iterdir() if not p.name.startswith("."))
     assert names == ["f000.png", "f001.png", "f002.png"]
     for i, s in enumerate(shot):
@@ -78,7 +78,7 @@ def test_interrupted_run_resumes_without_redoing_frames(tmp_path, frames_dir, mo
     assert not list(work.glob(".*.part"))          # no half-written frame left
     monkeypatch.setattr(api, "render", real_render)
     res = extract_sequence(frames_dir, tmp_path / "out", CAM, height=HEIGHT)
-    assert (res.resumed, res.written) == (2, 1)
+    assert (res.already_done, res.written) == (2, 1)
     for name in ("f000.png", "f001.png", "f002.png"):
         assert (tmp_path / "out" / name).read_bytes() == (tmp_path / "ref" / name).read_bytes()
 
@@ -147,8 +147,12 @@ def test_truncated_video_is_one_line_and_no_output(tmp_path, shot, cli, capsys):
 @pytest.mark.parametrize("case, expected", [
     ("exists", "already exists; holo2d does not overwrite it"),
     ("view_exists", "out_right.mp4' already exists; holo2d does not overwrite it"),
-    ("into_input", "it holds the input frames"),
-    ("is_input", "it is the input; choose another output path"),
+    ("into_input", "it is in the folder of the input frames; choose an output outside it"),
+    ("is_input", "it is the input file; choose another output path"),
+    ("inside_input", "it is in the folder of the input frames"),
+    ("image_name", "it gives many frames; give a folder, or a video file"),
+    ("truncated_mkv", "the video ends after 1 of its 3 frames (truncated?)"),
+    ("small_frame", "frame 'f001': "),
     ("no_frames", "no image frames found"),
     ("patch_range", "a --patch range gives several images per frame"),
     ("anaglyph", "--side-by-side and --anaglyph work on single images"),
@@ -169,6 +173,20 @@ def test_bad_sequence_input(tmp_path, frames_dir, cli, capsys, case, expected):
         args[1], args[3] = f"{frames_dir}/*.png", frames_dir
     elif case == "is_input":
         args[3] = frames_dir
+    elif case == "inside_input":
+        args[3] = frames_dir / "out"
+    elif case == "image_name":
+        args[3] = tmp_path / "out.png"
+    elif case == "truncated_mkv":
+        from holo2d.synth import synthesize as syn
+        raws = [syn("plane", camera=CAM, micro_images=(12, 9), seed=i, supersample=1).raw
+                for i in range(3)]
+        write_video(tmp_path / "v.mkv", raws, fps=25, lossless=True)
+        data = (tmp_path / "v.mkv").read_bytes()
+        (tmp_path / "cut.mkv").write_bytes(data[: int(len(data) * 0.45)])
+        args[1] = tmp_path / "cut.mkv"
+    elif case == "small_frame":
+        write_image(frames_dir / "f001.png", np.zeros((20, 20), np.float32))
     elif case == "no_frames":
         (tmp_path / "empty").mkdir()
         args[1] = tmp_path / "empty"
@@ -189,7 +207,12 @@ def test_bad_sequence_input(tmp_path, frames_dir, cli, capsys, case, expected):
     if case == "view_exists":
         assert (tmp_path / "out_right.mp4").read_bytes() == b"user data"
         assert not (tmp_path / "out_left.mp4").exists()
-    assert not (tmp_path / "out.partial").exists() and not (tmp_path / "out.mp4.partial").exists()
+    if case == "small_frame":    # the frame before the bad one is kept for a resume, not published
+        assert not (tmp_path / "out").exists()
+        assert [p.name for p in (tmp_path / "out.partial").glob("*.png")] == ["f000.png"]
+    else:
+        assert not (tmp_path / "out.partial").exists()
+        assert not (tmp_path / "out.mp4.partial").exists()
 
 
 def test_frame_names_of_a_video(tmp_path, shot):
@@ -197,3 +220,112 @@ def test_frame_names_of_a_video(tmp_path, shot):
     write_video(src, (s.raw for s in shot), fps=25)
     fs = frame_source(src)
     assert fs.names == ["clip_00000", "clip_00001", "clip_00002"] and fs.fps == 25.0
+
+
+def test_resume_with_other_input_files_is_refused(tmp_path, frames_dir, monkeypatch):
+    calls = []
+    real_render = api.render
+
+    def render_once(*args, **kwargs):
+        if calls:
+            raise KeyboardInterrupt
+        calls.append(1)
+        return real_render(*args, **kwargs)
+
+    monkeypatch.setattr(api, "render", render_once)
+    with pytest.raises(KeyboardInterrupt):
+        extract_sequence(frames_dir, tmp_path / "out", CAM, height=HEIGHT)
+    monkeypatch.setattr(api, "render", real_render)
+    other = tmp_path / "other"
+    other.mkdir()
+    for p in sorted(frames_dir.iterdir()):      # same names, other content
+        write_image(other / p.name, 1.0 - read_image(p), bits=16)
+    with pytest.raises(InputError, match="holds frames of another extraction"):
+        extract_sequence(other, tmp_path / "out", CAM, height=HEIGHT)
+    write_image(frames_dir / "f002.png", read_image(frames_dir / "f001.png"), bits=16)
+    with pytest.raises(InputError, match="holds frames of another extraction"):
+        extract_sequence(frames_dir, tmp_path / "out", CAM, height=HEIGHT)   # a frame was edited
+
+
+def test_stale_temporary_files_are_not_published(tmp_path, frames_dir, monkeypatch):
+    real_render = api.render
+    calls = []
+
+    def render_then_stop(*args, **kwargs):
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        calls.append(1)
+        return real_render(*args, **kwargs)
+
+    monkeypatch.setattr(api, "render", render_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        extract_sequence(frames_dir, tmp_path / "out", CAM, height=HEIGHT)
+    (tmp_path / "out.partial" / ".f001.png.x1y2.part").write_bytes(b"half a png")  # a SIGKILL
+    monkeypatch.setattr(api, "render", real_render)
+    extract_sequence(frames_dir, tmp_path / "out", CAM, height=HEIGHT)
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
+        f".{MANIFEST}", "f000.png", "f001.png", "f002.png"]
+
+
+def test_a_failed_view_encode_publishes_no_view(tmp_path, frames_dir, monkeypatch):
+    import holo2d.sequence as seq
+    real = seq.encode_video
+    calls = []
+
+    def full_disk_on_second(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise OSError(28, "No space left on device")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(seq, "encode_video", full_disk_on_second)
+    views = [("left", (-2.0, 0.0)), ("right", (2.0, 0.0))]
+    with pytest.raises(OSError):
+        extract_sequence(frames_dir, tmp_path / "pair.mp4", CAM, views=views, height=HEIGHT)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frames", "pair.mp4.partial"]
+    monkeypatch.setattr(seq, "encode_video", real)
+    res = extract_sequence(frames_dir, tmp_path / "pair.mp4", CAM, views=views, height=HEIGHT)
+    assert (res.already_done, res.written) == (3, 0)
+    assert [len(list(read_video(p))) for p in res.outputs] == [3, 3]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frames", "pair_left.mp4", "pair_right.mp4"]
+
+
+def test_a_video_with_more_frames_than_announced_is_refused(tmp_path, shot, monkeypatch):
+    import holo2d.sequence as seq
+    src = tmp_path / "shot.mkv"
+    write_video(src, (s.raw for s in shot), fps=25, lossless=True)
+    monkeypatch.setattr(seq, "video_info", lambda p: video_info(p)._replace(frames=2))
+    with pytest.raises(InputError, match="holds more frames than it announces"):
+        extract_sequence(src, tmp_path / "out", CAM, height=HEIGHT)
+    assert not (tmp_path / "out").exists()
+
+
+def test_ctrl_c_says_how_to_resume(tmp_path, frames_dir, cli, capsys, monkeypatch):
+    real_render = api.render
+    calls = []
+
+    def render_then_stop(*args, **kwargs):
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        calls.append(1)
+        return real_render(*args, **kwargs)
+
+    monkeypatch.setattr(api, "render", render_then_stop)
+    CAM.save(tmp_path / "cam.toml")
+    with pytest.raises(SystemExit) as stop:
+        from holo2d.cli import main
+        main(["extract", str(frames_dir), "-o", str(tmp_path / "out"), "--camera",
+              str(tmp_path / "cam.toml"), "--height", str(HEIGHT), "-q"])
+    assert stop.value.code == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"holo2d: stopped; 2 extracted frame(s) kept in '{tmp_path / 'out.partial'}': "
+                   "give the same command to resume"]
+
+
+def test_an_image_named_like_a_glob_is_one_image(tmp_path, cli, shot):
+    raw = tmp_path / "shot [take 2].png"
+    write_image(raw, shot[0].raw, bits=16)
+    CAM.save(tmp_path / "cam.toml")
+    assert cli(["extract", raw, "-o", tmp_path / "o.png", "--camera", tmp_path / "cam.toml",
+                "--height", HEIGHT, "-q"]) == 0
+    assert read_image(tmp_path / "o.png").shape[0] == HEIGHT

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import logging
+import sys
 from pathlib import Path
 
 import click
@@ -71,10 +72,6 @@ def _camera_from_options(o):
     return cam.replace(**fields)
 
 
-def _output_name(out: Path, tag: str) -> Path:
-    return out if not tag else out.with_name(f"{out.stem}_{tag}{out.suffix}")
-
-
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.argument("raw", type=click.Path())
 @click.option("-o", "--output", "out", required=True, type=click.Path(),
@@ -109,12 +106,16 @@ def _output_name(out: Path, tag: str) -> Path:
 @click.option("--views", help="RxC grid of PoVs (autostereoscopic displays).")
 @click.option("--view-step", type=float, default=1.0, show_default=True,
               help="PoV spacing in samples for --views.")
+@click.option("--fps", type=click.FloatRange(min=0.01), default=None,
+              help="Video output: frame rate (default the input video's, 25 for image files).")
+@click.option("--crf", type=click.IntRange(0, 51), default=18, show_default=True,
+              help="Video output: H.264/VP9 quality (lower is better).")
 @click.option("--save-camera", type=click.Path(dir_okay=False),
               help="Save the camera used (detected or given) as TOML.")
 @common_options
 def extract(raw, out, method, camera, pitch, pitch_x, pitch_y, offset, rotation, grid,
             inverted, rotate180, crop, pov, patch, aperture, bayer, height, fit, bits, patch_map,
-            stereo, side_by_side, anaglyph, views, view_step, save_camera):
+            stereo, side_by_side, anaglyph, views, view_step, fps, crf, save_camera):
     """Extract 2D image(s) from a holoscopic image RAW.
 
     RAW may also be a holoscopic video (.mp4, .mov, .mkv, .avi, .webm), a
@@ -133,7 +134,7 @@ def extract(raw, out, method, camera, pitch, pitch_x, pitch_y, offset, rotation,
       holo2d extract 'frames/*.png' -o frames_2d/ --pitch 28        (sequence)
     """
     from holo2d import api
-    from holo2d.io import check_output_path, write_image
+    from holo2d.io import check_output_path, tagged_path, write_image
 
     opts = dict(pitch=pitch, pitch_x=pitch_x, pitch_y=pitch_y, offset=offset, rotation=rotation,
                 grid=grid, inverted=inverted, rotate180=rotate180, crop=crop, camera=camera)
@@ -172,7 +173,7 @@ def extract(raw, out, method, camera, pitch, pitch_x, pitch_y, offset, rotation,
     if sequence:
         _extract_sequence(raw, out, method, _camera_from_options(opts), pov_xy, patches,
                           options, height, fit, int(bits), stereo, grid_views, view_step,
-                          side_by_side or anaglyph, patch_map, save_camera)
+                          side_by_side or anaglyph, patch_map, save_camera, fps, crf)
         return
 
     image = api.read(raw)
@@ -193,16 +194,16 @@ def extract(raw, out, method, camera, pitch, pitch_x, pitch_y, offset, rotation,
         tag = v_tag
         if patches is not None and len(patches) > 1:
             tag = "_".join(t for t in (tag, f"M{p:g}") if t)
-        results.append((_output_name(out, tag), ex.image))
+        results.append((tagged_path(out, tag), ex.image))
         if ex.patch_map is not None and pmap is None:
             pmap = ex.patch_map
     if stereo is not None and (side_by_side or anaglyph):
         left = next(img for path, img in results if path.stem.endswith("_left"))
         right = next(img for path, img in results if path.stem.endswith("_right"))
         if side_by_side:
-            results.append((_output_name(out, "sbs"), np.concatenate([left, right], axis=1)))
+            results.append((tagged_path(out, "sbs"), np.concatenate([left, right], axis=1)))
         if anaglyph:
-            results.append((_output_name(out, "anaglyph"), api.anaglyph(left, right)))
+            results.append((tagged_path(out, "anaglyph"), api.anaglyph(left, right)))
     for path, img in results:
         write_image(path, img, bits=int(bits), inputs=[raw])
         click.echo(str(path))
@@ -216,7 +217,7 @@ def extract(raw, out, method, camera, pitch, pitch_x, pitch_y, offset, rotation,
 
 
 def _extract_sequence(raw, out, method, cam, pov_xy, patches, options, height, fit, bits,
-                      stereo, grid_views, view_step, combined, patch_map, save_camera):
+                      stereo, grid_views, view_step, combined, patch_map, save_camera, fps, crf):
     """``extract`` on a video or frame sequence (:func:`holo2d.sequence.extract_sequence`)."""
     from holo2d import api
     from holo2d.sequence import extract_sequence
@@ -230,11 +231,19 @@ def _extract_sequence(raw, out, method, cam, pov_xy, patches, options, height, f
     if patch_map:
         raise InputError("--patch-map works on single images; extract one frame to see its map")
     views = api.view_povs(stereo, grid_views, view_step, pov_xy)
-    res = extract_sequence(raw, out, cam, method, views=views,
-                           patch=None if patches is None else patches[0], height=height,
-                           fit=fit, bits=bits, **options)
-    if res.resumed:
-        log.info("%d frames were already extracted; %d more now", res.resumed, res.written)
+    try:
+        res = extract_sequence(raw, out, cam, method, views=views,
+                               patch=None if patches is None else patches[0], height=height,
+                               fit=fit, bits=bits, fps=fps, crf=crf, **options)
+    except KeyboardInterrupt:
+        work = out.with_name(out.name + ".partial")
+        if work.is_dir():
+            n = len(list(work.glob("*.png"))) // len(views)
+            click.echo(f"holo2d: stopped; {n} extracted frame(s) kept in '{work}': give the "
+                       "same command to resume", err=True)
+        sys.exit(130)
+    if res.already_done:
+        log.info("%d frames were already extracted; %d more now", res.already_done, res.written)
     for path in res.outputs:
         click.echo(str(path))
     if save_camera:

@@ -27,7 +27,7 @@ WRITE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp")
 PNG_LEVEL = 4
 
 __all__ = ["read_image", "write_image", "read_sequence", "sequence_paths",
-           "atomic_write", "atomic_path", "check_output_path", "to_float", "read_text"]
+           "atomic_write", "atomic_path", "check_output_path", "tagged_path", "refuse_existing", "to_float", "read_text"]
 
 
 def to_float(array) -> np.ndarray:
@@ -149,12 +149,12 @@ def read_text(path, what: str, expect: str, save_as: str = "UTF-8") -> str:
 def check_output_path(out, inputs=(), suffixes=WRITE_SUFFIXES) -> Path:
     """Validate an output path before any work is done.
 
-    Refuses a suffix not in ``suffixes`` (default the image types), a folder
-    that does not exist, and a path that is one of the ``inputs`` (holo2d
-    never overwrites its input).
+    Refuses a suffix not in ``suffixes`` (default the image types; None: any
+    name), a folder that does not exist, and a path that is one of the
+    ``inputs`` (holo2d never overwrites its input).
     """
     out = Path(out)
-    if out.suffix.lower() not in suffixes:
+    if suffixes is not None and out.suffix.lower() not in suffixes:
         raise InputError(f"cannot write '{out}': unsupported output type '{out.suffix}'; "
                          f"use one of {', '.join(suffixes)}")
     parent = out.parent if str(out.parent) else Path(".")
@@ -166,6 +166,18 @@ def check_output_path(out, inputs=(), suffixes=WRITE_SUFFIXES) -> Path:
         if inp is not None and Path(inp).resolve() == out.resolve():
             raise InputError(f"cannot write '{out}': it is the input file; choose another output path")
     return out
+
+
+def tagged_path(path, tag: str) -> Path:
+    """``out.png`` -> ``out_<tag>.png`` (the output of one view, one focus, ...); ``''``: as is."""
+    path = Path(path)
+    return path if not tag else path.with_name(f"{path.stem}_{tag}{path.suffix}")
+
+
+def refuse_existing(path) -> None:
+    """Raise the one-line error for an output that exists (holo2d never overwrites)."""
+    raise InputError(f"'{path}' already exists; holo2d does not overwrite it: "
+                     "choose a new output name or remove it")
 
 
 @contextlib.contextmanager
@@ -273,8 +285,10 @@ def sequence_paths(source) -> list[Path]:
     if os.path.isdir(source):
         paths = [p for p in sorted(Path(source).iterdir())
                  if p.suffix.lower() in READ_SUFFIXES and not p.name.startswith(".")]
-    else:
+    else:   # a glob: its image files (folders, other files and hidden files left out)
         paths = [Path(p) for p in sorted(glob.glob(source))]
+        paths = [p for p in paths if p.is_file() and p.suffix.lower() in READ_SUFFIXES
+                 and not p.name.startswith(".")]
     if not paths:
         raise InputError(f"no image frames found in '{source}'; give a folder of frames "
                          "or a glob such as 'frames/*.png'")

@@ -20,6 +20,7 @@ or of an image sequence (a folder or a glob, :func:`holo2d.io.sequence_paths`):
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import shutil
@@ -30,10 +31,11 @@ from pathlib import Path
 
 from holo2d.camera import Camera
 from holo2d.errors import InputError
-from holo2d.io import atomic_write, read_image, sequence_paths, write_image
-from holo2d.video import is_video, read_video, video_info, write_video
+from holo2d.io import (atomic_path, atomic_write, check_output_path, read_image, refuse_existing,
+                       sequence_paths, tagged_path, write_image)
+from holo2d.video import encode_video, is_video, read_video, video_info
 
-__all__ = ["FrameSource", "frame_source", "is_sequence", "extract_sequence", "SequenceResult"]
+__all__ = ["FrameSource", "SequenceResult", "extract_sequence", "frame_source", "is_sequence"]
 
 log = logging.getLogger("holo2d")
 
@@ -41,9 +43,17 @@ MANIFEST = "holo2d-extract.json"
 
 
 def is_sequence(source) -> bool:
-    """Whether ``source`` names several frames: a video file, a folder or a glob pattern."""
+    """Whether ``source`` names several frames: a video file, a folder or a glob pattern.
+
+    An existing image file is one image, whatever its name holds (``[take 2].png``).
+    """
     text = str(source)
-    return is_video(text) or Path(text).is_dir() or any(c in text for c in "*?[")
+    path = Path(text)
+    if is_video(text):
+        return True
+    if path.is_dir():
+        return True
+    return not path.exists() and any(c in text for c in "*?[")
 
 
 @dataclass(frozen=True)
@@ -59,12 +69,14 @@ class FrameSource:
         ``<video stem>_<index>`` for a video.
     fps : float
         Frame rate (a video's own; 25 for image sequences).
+    paths : list of Path or None
+        The frame files of an image sequence; None for a video.
     """
 
     source: str
     names: list
     fps: float
-    paths: list | None = None   # image files; None for a video
+    paths: list | None = None
 
     def __len__(self) -> int:
         return len(self.names)
@@ -77,90 +89,102 @@ class FrameSource:
             for p in self.paths[start:]:
                 yield read_image(p)
 
+    def fingerprint(self) -> list:
+        """Size and modification time of every input file: what a resumed run must find again."""
+        files = [Path(self.source)] if self.paths is None else self.paths
+        return [[str(p.resolve()), p.stat().st_size, p.stat().st_mtime_ns] for p in files]
+
 
 def frame_source(source) -> FrameSource:
     """Open a video file, a folder of frames or a glob pattern as a :class:`FrameSource`."""
     text = str(source)
     if is_video(text):
-        info = video_info(text)
-        if info.frames <= 0:
-            # the container does not say: count by decoding once (exact)
-            n = sum(1 for _ in read_video(text))
-            info = info._replace(frames=n)
-        width = len(str(info.frames - 1))
+        info = video_info(text)           # counts the frames, refuses a truncated file
+        width = max(5, len(str(info.frames - 1)))
         stem = Path(text).stem
-        return FrameSource(text, [f"{stem}_{i:0{max(width, 5)}d}" for i in range(info.frames)],
-                           info.fps)
+        return FrameSource(text, [f"{stem}_{i:0{width}d}" for i in range(info.frames)], info.fps)
     paths = sequence_paths(text)
     stems = [p.stem for p in paths]
     if len(set(stems)) != len(stems):
-        raise InputError(f"frames of '{text}' share names ({_first_duplicate(stems)}); "
-                         "give frames with distinct names")
+        dup = next(s for i, s in enumerate(stems) if s in stems[:i])
+        raise InputError(f"frames of '{text}' share the name '{dup}'; give frames with "
+                         "distinct names")
     return FrameSource(text, stems, 25.0, paths)
-
-
-def _first_duplicate(items):
-    seen = set()
-    for it in items:
-        if it in seen:
-            return it
-        seen.add(it)
-    return None
 
 
 @dataclass
 class SequenceResult:
-    """What :func:`extract_sequence` did."""
+    """What :func:`extract_sequence` did.
 
-    output: Path
-    written: int
-    resumed: int
-    camera: Camera
+    Attributes
+    ----------
+    outputs : list of Path
+        The output folder, or the video file(s): one per view.
+    written : int
+        Frames extracted by this call.
+    already_done : int
+        Frames found already extracted in the work folder (a resumed run).
+    camera : Camera
+        The camera used for every frame (given or detected).
+    """
+
     outputs: list
+    written: int
+    already_done: int
+    camera: Camera
 
 
 def _work_folder(out: Path) -> Path:
     return out.with_name(out.name + ".partial")
 
 
-def _check_output(out: Path, source: FrameSource) -> None:
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
-        raise InputError(f"cannot write '{out}': folder '{parent}' does not exist; create it first")
-    src = Path(source.source)
-    if src.exists() and src.resolve() == out.resolve():
-        raise InputError(f"cannot write '{out}': it is the input; choose another output path")
-    if source.paths is not None and out.resolve() in {p.parent.resolve() for p in source.paths[:1]}:
-        raise InputError(f"cannot write into '{out}': it holds the input frames; "
-                         "choose another output folder")
+def _check_output(out: Path, source: FrameSource, to_video: bool) -> None:
+    from holo2d.io import WRITE_SUFFIXES
+
+    if not to_video and out.suffix.lower() in WRITE_SUFFIXES:
+        raise InputError(f"cannot write a video or sequence to '{out}': it gives many frames; "
+                         "give a folder, or a video file (.mp4, .mkv, ...)")
+    check_output_path(out, [source.source], suffixes=None)
+    if source.paths is not None:
+        for folder in {p.parent.resolve() for p in source.paths}:
+            if folder == out.resolve() or folder in out.resolve().parents:
+                raise InputError(f"cannot write into '{out}': it is in the folder of the input "
+                                 "frames; choose an output outside it")
     if out.exists() and not (out.is_dir() and not any(out.iterdir())):
-        raise InputError(f"'{out}' already exists; holo2d does not overwrite it: "
-                         "choose a new output name or remove it")
-
-
-def _manifest(source: FrameSource, camera: Camera, settings: dict, tags: list) -> dict:
-    return {"holo2d": 1, "source": str(Path(source.source).resolve()) if Path(source.source).exists()
-            else source.source, "frames": len(source), "camera": camera.to_dict(),
-            "settings": settings, "views": tags}
-
-
-def _load_manifest(work: Path) -> dict | None:
-    path = work / MANIFEST
-    if not path.exists():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        raise InputError(f"the work folder '{work}' has a damaged {MANIFEST}; remove the folder "
-                         "to start again") from None
+        refuse_existing(out)
 
 
 def _frame_file(work: Path, name: str, tag: str) -> Path:
-    return work / (f"{name}_{tag}.png" if tag else f"{name}.png")
+    return tagged_path(work / f"{name}.png", tag)
+
+
+def _remove_stale_parts(work: Path) -> None:
+    """Temporary files of writes that a killed process could not clean up."""
+    for part in work.glob(".*.part"):
+        part.unlink(missing_ok=True)
+
+
+def _resume_state(work: Path, record: dict, camera: Camera | None) -> Camera | None:
+    """Check a work folder's manifest against this run; the camera to use."""
+    path = work / MANIFEST
+    if not path.exists():
+        return camera
+    try:
+        previous = json.loads(path.read_text())
+    except (OSError, ValueError):
+        raise InputError(f"the work folder '{work}' has a damaged {MANIFEST}; remove the folder "
+                         "to start again") from None
+    if any(previous.get(key) != record[key] for key in ("inputs", "settings")):
+        raise InputError(f"'{work}' holds frames of another extraction (other input files or "
+                         "settings); give the same command to resume it, or remove the folder")
+    if camera is not None and camera.to_dict() != previous.get("camera"):
+        raise InputError(f"'{work}' holds frames extracted with another camera; give the same "
+                         "camera to resume, or remove the folder")
+    return Camera.from_dict(previous["camera"])
 
 
 def extract_sequence(source, output, camera: Camera | None = None, method: str = "dapbe", *,
-                     views=(("", (0.0, 0.0)),), patch=None, height: int | None = 1080,
+                     pov=(0.0, 0.0), views=None, patch=None, height: int | None = 1080,
                      fit: str = "crop", bits: int = 8, fps: float | None = None, crf: int = 18,
                      **options) -> SequenceResult:
     """Extract every frame of a holoscopic video or image sequence (resumable).
@@ -173,21 +197,24 @@ def extract_sequence(source, output, camera: Camera | None = None, method: str =
         ``'frames/*.png'``.
     output : str or Path
         A folder (one PNG per frame and view, named after the frame) or a
-        video file (one video per view: ``out.mp4``, or ``out_left.mp4`` and
+        video file (one per view: ``out.mp4``, or ``out_left.mp4`` and
         ``out_right.mp4`` for a stereo pair).
     camera : Camera, optional
         The micro-lens grid; detected on the first frame when omitted (or
         taken from the work folder's manifest when resuming).
     method : str
         A registered method (default ``'dapbe'``).
-    views : sequence of (tag, pov)
-        The PoVs to render per frame (:func:`holo2d.api.view_povs`).
+    pov : (x, y)
+        Point of view in micro-image samples (as :func:`holo2d.api.render`).
+    views : sequence of (tag, pov), optional
+        Several PoVs per frame instead of ``pov``
+        (:func:`holo2d.api.view_povs`: a stereo pair, a multiview grid).
     patch, height, fit, **options
         As for :func:`holo2d.api.render`.
     bits : {8, 16}
         Bits per channel of the frame PNGs (a video file is 8-bit).
     fps : float, optional
-        Output video rate; default the input's.
+        Output video rate; default the input video's (25 for image files).
     crf : int
         Video quality (see :func:`holo2d.video.write_video`).
 
@@ -197,41 +224,37 @@ def extract_sequence(source, output, camera: Camera | None = None, method: str =
 
     Examples
     --------
-    >>> import numpy as np, tempfile, os                        # doctest: +SKIP
-    >>> extract_sequence("shot.mp4", "shot_2d.mp4",             # doctest: +SKIP
-    ...                  Camera(pitch_x=28.0))
+    >>> res = extract_sequence("shot.mp4", "shot_2d.mp4", Camera(pitch_x=28.0))  # doctest: +SKIP
+    >>> res.outputs, res.written                                                 # doctest: +SKIP
+    ([PosixPath('shot_2d.mp4')], 250)
     """
     from holo2d import api
     from holo2d.progress import progress
 
+    if "patch_map" in options:
+        raise InputError("a patch-size map is written for single images only; extract one "
+                         "frame to see it")
+    views = [("", (float(pov[0]), float(pov[1])))] if views is None else list(views)
     src = frame_source(source)
     out = Path(output)
     to_video = is_video(out)
     if to_video and bits != 8:
         raise InputError("a video file holds 8 bits per channel; write frames to a folder for 16 bits")
-    _check_output(out, src)
+    _check_output(out, src, to_video)
     tags = [tag for tag, _ in views]
-    for dest in (_video_name(out, tag) for tag in tags) if to_video else ():
+    for dest in (tagged_path(out, tag) for tag in tags) if to_video else ():
         if dest.exists():
-            raise InputError(f"'{dest}' already exists; holo2d does not overwrite it: "
-                             "choose a new output name or remove it")
-    settings = {"method": method, "views": [[t, list(p)] for t, p in views], "patch": patch,
-                "height": height, "fit": fit, "bits": bits if not to_video else 8,
-                "options": options}
+            refuse_existing(dest)
+    settings = json.loads(json.dumps(
+        {"method": method, "views": [[t, list(p)] for t, p in views], "patch": patch,
+         "height": height, "fit": fit, "bits": 8 if to_video else bits, "options": options}))
+    record = {"holo2d": 1, "inputs": src.fingerprint(), "frames": len(src), "settings": settings}
     work = _work_folder(out)
-    previous = _load_manifest(work) if work.is_dir() else None
-    if previous is not None:
-        if previous.get("settings") != json.loads(json.dumps(settings)) or \
-                previous.get("frames") != len(src):
-            raise InputError(f"'{work}' holds frames of another extraction (other input or "
-                             "settings); give the same command to resume it, or remove it")
-        if camera is None:
-            camera = Camera.from_dict(previous["camera"])
-        elif camera.to_dict() != previous["camera"]:
-            raise InputError(f"'{work}' holds frames extracted with another camera; "
-                             "give the same camera to resume, or remove the folder")
+    resuming = (work / MANIFEST).exists()
+    camera = _resume_state(work, record, camera)
     done = 0
-    if previous is not None:   # frames are written in order, each atomically
+    if resuming:   # frames are written in order; the first missing one is where to go on
+        _remove_stale_parts(work)
         while done < len(src) and all(_frame_file(work, src.names[done], t).exists() for t in tags):
             done += 1
         log.info("resuming %s: %d of %d frames already extracted", work, done, len(src))
@@ -244,34 +267,56 @@ def extract_sequence(source, output, camera: Camera | None = None, method: str =
         camera = cal.camera
         log.info("detected camera on the first frame: %s (confidence %.2f)",
                  camera.to_dict(), cal.confidence)
-    if previous is None:
+    if not resuming:
         work.mkdir(exist_ok=True)
-        atomic_write(work / MANIFEST,
-                     json.dumps(_manifest(src, camera, settings, tags), indent=2).encode())
+        atomic_write(work / MANIFEST, json.dumps(dict(record, camera=camera.to_dict()),
+                                                 indent=1).encode())
     if first is not None:
         frames = _chain(first, frames)
+    written = _render_frames(api, progress, frames, src, done, work, camera, method, views,
+                             settings["bits"], to_video, dict(patch=patch, height=height, fit=fit,
+                                                               **options))
+    if done + written != len(src):
+        raise InputError(f"'{src.source}' gave {done + written} of its {len(src)} frames; "
+                         "check that it is complete")
+    outputs = _publish(work, out, src, tags, to_video, fps or src.fps, crf)
+    return SequenceResult(outputs, written, done, camera)
+
+
+def _render_frames(api, progress, frames, src, done, work, camera, method, views, bits,
+                   to_video, render_options) -> int:
+    """Render and write the frames from index ``done``; the number written."""
     written = 0
-    # one thread writes finished frames (in order: a stop leaves a complete prefix) while
-    # this one renders the next; the PNG encoder and most of numpy release the GIL
+    size = None
+    # one thread writes finished frames, in order, while this one renders the next (the
+    # PNG encoder and most of numpy release the GIL); a failed write stops the run at once
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="holo2d-write") as writer:
         pending = deque()
         for index, frame in progress(enumerate(_prefetch(frames), start=done),
                                      total=len(src) - done, desc=f"{method} frames", unit="frame"):
-            lf = api.prepare(frame, camera)
-            for tag, pov in views:
-                ex = api.render(lf, method, pov=pov, patch=patch, height=height, fit=fit, **options)
-                pending.append(writer.submit(write_image, _frame_file(work, src.names[index], tag),
-                                             ex.image, bits=settings["bits"]))
+            if index >= len(src):
+                raise InputError(f"'{src.source}' holds more frames than it announces "
+                                 f"({len(src)}); re-mux it (ffmpeg -i IN -c copy OUT)")
+            name = src.names[index]
+            try:
+                lf = api.prepare(frame, camera)
+                for tag, pov in views:
+                    image = api.render(lf, method, pov=pov, **render_options).image
+                    if to_video and size is not None and image.shape[:2] != size:
+                        raise InputError(f"it gives a {image.shape[1]}x{image.shape[0]} image, "
+                                         f"the first frame {size[1]}x{size[0]}; a video needs "
+                                         "frames of one size")
+                    size = image.shape[:2]
+                    pending.append(writer.submit(write_image, _frame_file(work, name, tag),
+                                                 image, bits=bits))
+            except InputError as exc:
+                raise InputError(f"frame '{name}': {exc}") from None
             while len(pending) > len(views):     # keep at most one frame's writes queued
                 pending.popleft().result()
             written += 1
         while pending:
             pending.popleft().result()
-    if done + written != len(src):
-        raise InputError(f"'{src.source}' gave {done + written} of its {len(src)} frames; "
-                         "check that it is complete")
-    outputs = _publish(work, out, src, tags, to_video, fps or src.fps, crf)
-    return SequenceResult(out, written, done, camera, outputs)
+    return written
 
 
 def _chain(first, rest):
@@ -292,24 +337,28 @@ def _prefetch(frames):
             yield frame
 
 
-def _video_name(out: Path, tag: str) -> Path:
-    return out if not tag else out.with_name(f"{out.stem}_{tag}{out.suffix}")
-
-
 def _publish(work: Path, out: Path, src: FrameSource, tags, to_video: bool, fps: float,
              crf: int) -> list:
-    """Turn the finished work folder into the output: rename it, or encode and remove it."""
+    """Turn the finished work folder into the output: rename it, or encode and remove it.
+
+    Several views are encoded to temporary files first and renamed together,
+    so a failure (a full disk) publishes none of them.
+    """
+    _remove_stale_parts(work)
     if not to_video:
         if out.exists():     # an empty folder the user made
             out.rmdir()
         (work / MANIFEST).rename(work / f".{MANIFEST}")
         work.rename(out)
         return [out]
-    outputs = []
-    for tag in tags:
-        dest = _video_name(out, tag)
-        write_video(dest, (read_image(_frame_file(work, n, tag)) for n in src.names), fps,
-                    crf=crf, inputs=[src.source])
-        outputs.append(dest)
+    from holo2d.progress import progress
+
+    dests = [tagged_path(out, tag) for tag in tags]
+    with contextlib.ExitStack() as stack:
+        temps = [stack.enter_context(atomic_path(d, suffix=f".part{d.suffix}")) for d in dests]
+        for tag, tmp in zip(tags, temps):
+            frames = (read_image(_frame_file(work, n, tag)) for n in src.names)
+            encode_video(tmp, progress(frames, total=len(src), desc=f"encoding {tmp.name}",
+                                       unit="frame"), fps, crf=crf, suffix=out.suffix)
     shutil.rmtree(work)
-    return outputs
+    return dests

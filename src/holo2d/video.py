@@ -18,7 +18,8 @@ from holo2d.io import _quantise, atomic_path, check_output_path
 
 VIDEO_SUFFIXES = (".mp4", ".mov", ".m4v", ".mkv", ".avi", ".webm")
 
-__all__ = ["VIDEO_SUFFIXES", "is_video", "VideoInfo", "video_info", "read_video", "write_video"]
+__all__ = ["VIDEO_SUFFIXES", "VideoInfo", "encode_video", "is_video", "read_video", "video_info",
+           "write_video"]
 
 
 def is_video(path) -> bool:
@@ -45,7 +46,7 @@ def _open(path: Path):
 
 
 class VideoInfo(NamedTuple):
-    """Frame count (0 when the container does not say), rate and size of a video."""
+    """What a video file holds: frames, rate and size."""
 
     frames: int
     fps: float
@@ -53,13 +54,54 @@ class VideoInfo(NamedTuple):
     height: int
 
 
+def _damaged(path, index) -> InputError:
+    return InputError(f"cannot read '{path}': the video is damaged or truncated after frame "
+                      f"{index}; re-export it, or extract its good frames to images first")
+
+
+def _expected_frames(container, stream, fps: float) -> int:
+    """The frame count the container announces, or its duration x rate (0 if neither)."""
+    if stream.frames:
+        return int(stream.frames)
+    if stream.duration is not None and stream.time_base is not None:
+        return int(round(float(stream.duration * stream.time_base) * fps))
+    if container.duration:
+        return int(round(container.duration / 1e6 * fps))
+    return 0
+
+
 def video_info(path) -> VideoInfo:
-    """Frame count (as the container states it), frame rate and size of a video."""
+    """Frames, rate and size of a video; the frames are counted, and checked.
+
+    The frames are counted by reading the packets (no decoding: about a
+    millisecond per 10 frames) and compared with what the container
+    announces (its frame count, or its duration times the rate): a file
+    holding fewer frames than that, by more than one, is truncated.
+
+    Raises
+    ------
+    InputError
+        When the file is missing, not a video, damaged or truncated.
+    """
+    import av
+
     path = Path(path)
     with _open(path) as container:
         stream = container.streams.video[0]
-        rate = stream.average_rate or stream.guessed_rate or 25
-        return VideoInfo(int(stream.frames or 0), float(rate), int(stream.width), int(stream.height))
+        fps = float(stream.average_rate or stream.guessed_rate or 25)
+        expected = _expected_frames(container, stream, fps)
+        count = 0
+        try:
+            for packet in container.demux(stream):
+                count += packet.size > 0
+        except av.FFmpegError:
+            raise _damaged(path, count) from None
+        if count == 0:
+            raise InputError(f"cannot read '{path}': the video holds no frames")
+        if expected and count < expected - 1:
+            raise InputError(f"cannot read '{path}': the video ends after {count} of its "
+                             f"{expected} frames (truncated?); re-export or re-download it")
+        return VideoInfo(count, fps, int(stream.width), int(stream.height))
 
 
 def read_video(path, start: int = 0) -> Iterator[np.ndarray]:
@@ -81,8 +123,8 @@ def read_video(path, start: int = 0) -> Iterator[np.ndarray]:
     Raises
     ------
     InputError
-        When the file is missing, not a video, or ends (damaged or truncated)
-        before the number of frames its container announces.
+        When the file is missing, not a video, or decoding fails (damaged
+        or truncated data); :func:`video_info` checks the frame count first.
     """
     import av
 
@@ -90,7 +132,6 @@ def read_video(path, start: int = 0) -> Iterator[np.ndarray]:
     with _open(path) as container:
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
-        announced = int(stream.frames or 0)
         deep = (stream.format is not None and stream.format.components
                 and max(c.bits for c in stream.format.components) > 8)
         fmt, top = ("rgb48le", 65535.0) if deep else ("rgb24", 255.0)
@@ -101,12 +142,7 @@ def read_video(path, start: int = 0) -> Iterator[np.ndarray]:
                     yield frame.to_ndarray(format=fmt).astype(np.float32) / np.float32(top)
                 index += 1
         except av.FFmpegError:
-            raise InputError(f"cannot read '{path}': the video is damaged or truncated after "
-                             f"frame {index}; re-export it, or extract its good frames to "
-                             "images first") from None
-        if announced and index < announced:
-            raise InputError(f"cannot read '{path}': the video ends after {index} of its "
-                             f"{announced} frames (truncated?); re-export or re-download it")
+            raise _damaged(path, index) from None
 
 
 def _even(frame: np.ndarray) -> np.ndarray:
@@ -147,45 +183,67 @@ def write_video(path, frames: Iterable[np.ndarray], fps: float = 25.0, *, crf: i
     int
         The number of frames written.
     """
+    path = check_output_path(path, inputs, suffixes=VIDEO_SUFFIXES)
+    if lossless and path.suffix.lower() not in (".mkv", ".avi"):
+        raise InputError(f"cannot write '{path}' losslessly: FFV1 needs a .mkv or .avi file")
+    with atomic_path(path, suffix=f".part{path.suffix}") as tmp:
+        return encode_video(tmp, frames, fps, crf=crf, lossless=lossless, suffix=path.suffix)
+
+
+def _codec(suffix: str, lossless: bool) -> str:
+    import av
+
+    if lossless:
+        return "ffv1"
+    if suffix == ".webm":
+        return "libvpx-vp9"
+    if suffix == ".avi" or "libx264" not in av.codecs_available:
+        return "mpeg4"
+    return "libx264"
+
+
+def encode_video(path, frames: Iterable[np.ndarray], fps: float, *, crf: int = 18,
+                 lossless: bool = False, suffix: str | None = None) -> int:
+    """Encode frames into the file ``path`` as it is (no checks, not atomic).
+
+    The encoder of :func:`write_video`, which validates the output and
+    writes through a temporary file; ``suffix`` picks the container and
+    codec when ``path`` (such a temporary file) has another one.
+    """
     import av
     from fractions import Fraction
 
-    path = check_output_path(path, inputs, suffixes=VIDEO_SUFFIXES)
-    suffix = path.suffix.lower()
-    if lossless and suffix not in (".mkv", ".avi"):
-        raise InputError(f"cannot write '{path}' losslessly: FFV1 needs a .mkv or .avi file")
-    if lossless:
-        codec = "ffv1"
-    elif suffix == ".webm":
-        codec = "libvpx-vp9"
-    elif suffix == ".avi" or "libx264" not in av.codecs_available:
-        codec = "mpeg4"
-    else:
-        codec = "libx264"
+    suffix = (suffix or Path(path).suffix).lower()
+    codec = _codec(suffix, lossless)
     count = 0
-    with atomic_path(path, suffix=f".part{suffix}") as tmp:
-        with av.open(str(tmp), "w", format={".mov": "mov", ".m4v": "mp4"}.get(suffix)) as container:
-            stream = None
-            for frame in frames:
-                q = _as_rgb8(frame) if lossless else _even(_as_rgb8(frame))
-                if stream is None:
-                    stream = container.add_stream(codec, rate=Fraction(fps).limit_denominator(1001))
-                    stream.width, stream.height = q.shape[1], q.shape[0]
-                    stream.pix_fmt = "bgr0" if lossless else "yuv420p"
-                    if codec != "ffv1":
-                        stream.options = ({"qscale": "2"} if codec == "mpeg4"
-                                          else {"crf": str(int(crf))})
-                elif (q.shape[1], q.shape[0]) != (stream.width, stream.height):
-                    raise InputError(f"frame {count} is {q.shape[1]}x{q.shape[0]}, the video "
-                                     f"{stream.width}x{stream.height}; give frames of one size")
-                for packet in stream.encode(av.VideoFrame.from_ndarray(q, format="rgb24")):
-                    container.mux(packet)
-                count += 1
+    with av.open(str(path), "w", format=_CONTAINERS[suffix]) as container:
+        stream = None
+        for frame in frames:
+            q = _as_rgb8(frame) if lossless else _even(_as_rgb8(frame))
             if stream is None:
-                raise InputError(f"cannot write '{path}': no frames to write")
-            for packet in stream.encode():
+                stream = container.add_stream(codec, rate=Fraction(fps).limit_denominator(1001))
+                stream.width, stream.height = q.shape[1], q.shape[0]
+                stream.pix_fmt = "bgr0" if lossless else "yuv420p"
+                if codec == "mpeg4":   # fixed quantiser 2 (= 2 x FF_QP2LAMBDA)
+                    stream.codec_context.flags |= av.codec.context.Flags.qscale
+                    stream.codec_context.global_quality = 2 * 118
+                elif codec != "ffv1":
+                    stream.options = {"crf": str(int(crf))}
+            elif (q.shape[1], q.shape[0]) != (stream.width, stream.height):
+                raise InputError(f"frame {count} is {q.shape[1]}x{q.shape[0]}, the video "
+                                 f"{stream.width}x{stream.height}; give frames of one size")
+            for packet in stream.encode(av.VideoFrame.from_ndarray(q, format="rgb24")):
                 container.mux(packet)
+            count += 1
+        if stream is None:
+            raise InputError("no frames to write")
+        for packet in stream.encode():
+            container.mux(packet)
     return count
+
+
+_CONTAINERS = {".mp4": "mp4", ".m4v": "mp4", ".mov": "mov", ".mkv": "matroska", ".avi": "avi",
+               ".webm": "webm"}
 
 
 def _as_rgb8(frame) -> np.ndarray:
