@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from holo2d.calibrate import (Calibration, _camera_params, _canonical, _lattice, _parallel, _recip,
-                              _reduce, calibrate)
+from holo2d.calibrate import (Calibration, _camera_params, _canonical, _choose, _combine, _directions,
+                              _edge_map, _lattice, _parallel, _recip, _reduce, _regularise, calibrate)
 from holo2d.camera import Camera
 from holo2d.errors import InputError
 from holo2d.io import read_image, write_image
@@ -203,3 +203,54 @@ def test_parallel_reciprocal_vector_periods():
     A = _lattice(30.0, 25.0, 0.0, "square")
     g, _ = _parallel(_recip(A), A[:, 1])
     assert math.isclose(1 / np.linalg.norm(g), 25.0)
+
+
+# ------------------------------------------------------------------ refinement helpers
+def test_combine_trusts_the_consistent_feature():
+    """Harmonic estimates that agree outweigh ones that scatter (content leakage)."""
+    rng = np.random.default_rng(1)
+    g = np.array([0.04, 0.001])
+    tight = [g * (1 + 2e-5 * rng.standard_normal()) for _ in range(8)]
+    loose = [g * (1.004 + 3e-3 * rng.standard_normal()) for _ in range(8)]
+    w = [float(n * n) for n in range(1, 9)]
+    got, weight, used = _combine([tight, loose], [w, w])
+    assert np.linalg.norm(got - g) / np.linalg.norm(g) < 2e-4
+    assert used >= 12 and weight > 0
+    assert _combine([[], []], [[], []]) is None
+
+
+def _found(px, py, grid, se=1e-4):
+    A = _lattice(px, py, 0.7, grid)
+    B = _recip(A)
+    return B, [(*_parallel(B, v), 1.0 / se ** 2) for v in _directions(A, grid)]
+
+
+@pytest.mark.parametrize("grid", ["square", "hex"])
+def test_regularise_merges_equal_pitches_and_keeps_measured_ellipses(grid):
+    k = math.sqrt(3) / 2 if grid == "hex" else 1.0
+    B, found = _found(30.0, 30.0 * k * 1.0002, grid)
+    got = _camera_params(_canonical(_recip(_regularise(B, found, grid, [{} for _ in found])), grid), grid)
+    assert math.isclose(got[1], got[0] * k, rel_tol=1e-9) and abs(got[0] - 30.0) < 0.01
+    assert abs(got[2] - 0.7) < 0.01
+    B, found = _found(30.0, 27.0, grid)
+    got = _camera_params(_canonical(_recip(_regularise(B, found, grid, [{} for _ in found])), grid), grid)
+    assert abs(got[0] - 30.0) < 1e-6 and abs(got[1] - 27.0) < 1e-6
+
+
+def test_choose_prefers_the_coarser_of_two_harmonic_lattices():
+    def cand(p, evidence, grid="square"):
+        return {"A1": _lattice(p, p, 0.0, grid), "b": 1, "grid": grid, "evidence": evidence}
+    fine, coarse = cand(12.0, 5.0), cand(24.1, 4.5)
+    assert _choose([fine, coarse]) is coarse            # the comb at p also scores at p / 2
+    strong = cand(12.0, 7.0)
+    assert _choose([strong, coarse]) is strong          # unless the finer one is much stronger
+    other = cand(17.0, 4.9)
+    assert _choose([other, cand(24.0, 4.0)])["evidence"] == 4.9   # 24 / 17 is no harmonic
+
+
+def test_edge_map_sees_steps_across_its_direction_only():
+    img = np.full((40, 40), 0.2, np.float32)
+    img[:, 20:] = 0.8                                  # a vertical boundary
+    across = _edge_map(img, np.array([1.0, 0.0]))
+    along = _edge_map(img, np.array([0.0, 1.0]))
+    assert across[:, 19:21].min() > 0.5 and along.max() == 0.0

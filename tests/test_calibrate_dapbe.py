@@ -38,3 +38,29 @@ def test_extract_without_geometry_uses_calibration(tmp_path, cli, capsys):
     cam = Camera.load(tmp_path / "cam.toml")
     assert abs(cam.pitch_x - 36.0) < 0.05 and cam.inverted
     assert holo2d.read_image(tmp_path / "o.png").shape[0] == 120
+
+
+@pytest.mark.parametrize("m", [5.0, 7.0, 9.0])
+@pytest.mark.parametrize("inverted", [False, True], ids=["upright", "inverted"])
+def test_a_wrong_detection_is_never_silent(m, inverted, caplog):
+    """On a raw of only 12 x 9 micro-images of one plane the detection can fail; then it says so.
+
+    Either the grid is right (pitch within 0.05 px, inversion right), or the
+    detection is refused (InputError), or ``extract`` warns that it is uncertain.
+    """
+    import logging
+
+    from holo2d.api import UNCERTAIN, detect_camera
+    from holo2d.errors import InputError
+    s = synthesize("plane", camera=Camera(pitch_x=36.0, inverted=inverted), micro_images=(12, 9),
+                   patch_size=m, seed=0, supersample=2)
+    try:
+        cal = calibrate(s.raw)
+    except InputError:
+        return
+    right = abs(cal.camera.pitch_x - 36.0) <= 0.05 and cal.camera.inverted == inverted
+    with caplog.at_level(logging.WARNING, logger="holo2d"):
+        detect_camera(s.raw)
+    warned = any("the detected micro-lens grid is uncertain" in r.getMessage() for r in caplog.records)
+    assert warned == (cal.confidence < UNCERTAIN)
+    assert right or warned, (cal.camera, cal.confidence)

@@ -17,7 +17,7 @@ from holo2d.methods import get as get_method
 from holo2d.output import condition
 from holo2d.preprocess import preprocess
 
-__all__ = ["read", "prepare", "extract", "render", "Extraction", "view_povs"]
+__all__ = ["read", "prepare", "extract", "render", "Extraction", "view_povs", "detect_camera"]
 
 log = logging.getLogger("holo2d")
 
@@ -50,12 +50,34 @@ def prepare(image, camera: Camera | None = None) -> LightField:
     """
     image = _as_image(image)
     if camera is None:
-        from holo2d.calibrate import calibrate
-        cal = calibrate(image)
-        camera = cal.camera
-        log.info("detected camera: %s (confidence %.2f)", camera.to_dict(), cal.confidence)
+        camera = detect_camera(image)
     camera.validate(image.shape)
     return light_field(preprocess(image, camera), camera)
+
+
+#: below this calibration confidence the detected grid is reported as uncertain
+#: (a warning, not an error: ii_ms, detected right, scores 0.67; wrong grids on
+#: images of a few micro-images score 0.38-0.88, see docs/calibration.md)
+UNCERTAIN = 0.9
+
+
+def detect_camera(image: np.ndarray) -> Camera:
+    """The micro-lens grid of ``image`` by :func:`holo2d.calibrate.calibrate`, logged.
+
+    A detection whose confidence is below :data:`UNCERTAIN` is reported as a
+    warning that names the grid found and how to check or override it.
+    """
+    from holo2d.calibrate import calibrate
+
+    cal = calibrate(image)
+    cam = cal.camera
+    log.info("detected camera: %s (confidence %.2f)", cam.to_dict(), cal.confidence)
+    if cal.confidence < UNCERTAIN:
+        log.warning("warning: the detected micro-lens grid is uncertain (confidence %.2f): pitch "
+                    "%.3f x %.3f px, %s, %s; check it with 'holo2d calibrate RAW --json' or give "
+                    "--pitch / --camera", cal.confidence, cam.pitch_x, cam.pitch_y, cam.grid,
+                    "inverted" if cam.inverted else "upright")
+    return cam
 
 
 @dataclass

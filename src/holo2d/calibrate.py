@@ -25,34 +25,45 @@ Method
 ------
 1. **Dominant lattice.**  Peaks of the whitened Welch power spectrum
    (:func:`skimage.feature.peak_local_max`) give the directions and the grid
-   type (peaks 90 or 60 degrees apart) and a coarse period, lens or content.
-   The image is block-averaged to about 14 samples per micro-image; the
-   lattice direction is refined on the angular profile of its spectrum.
-2. **Cut map** (:func:`_cut_map`).  Content repeats from one micro-image to
-   the next except within ``M`` of a lens boundary, where a micro-image shows
-   what its neighbour cannot.  For every pixel the best match over a range of
-   lags along a lattice direction (0.6-1.5 times the dominant period, so each
-   depth finds its own) leaves a residual that falls to zero just after each
-   lens boundary and rises from zero just before the next one; the positive
-   parts of those two derivatives mark the boundaries themselves, whatever
-   the content and the depth.
-3. **Lens scale.**  Projected on each lattice direction, the cut map is a
-   comb at the lens period; a harmonic-sum score over candidate periods of
-   0.62-1.65 times the dominant one picks it.  When the cut map is ambiguous
-   (strong vignetting or dark borders hide the cuts) the score of the
-   intensity and of the content-cancelled vignetting is added.
+   type (peaks 90 or 60 degrees apart) and a coarse period, lens or content
+   (:func:`_dominant_lattice`); distinct candidate lattices scoring nearly as
+   well (another grid type or period: large hexagonal pitches, textures
+   finer than the micro-images) are kept.  Per candidate the image is
+   block-averaged to about 14 samples per micro-image and the lattice
+   direction refined on the angular profile of its spectrum.
+2. **Lens-locked maps.**  The cut map (:func:`_cut_map`): content repeats
+   from one micro-image to the next except within ``M`` of a lens boundary;
+   for every pixel the best match over a range of lags along a lattice
+   direction (0.6-1.5 times the dominant period, so each depth finds its
+   own) leaves a residual that falls to zero just after each lens boundary
+   and rises from zero just before the next one; the positive parts of
+   those two derivatives mark the boundaries themselves, whatever the
+   content and the depth.  The edge map (:func:`_edge_map`): the steps
+   across the direction, normalised by the local mean (vignetting) --
+   robust where vignetting and noise swamp the residuals of the cut map.
+3. **Lens scale.**  Projected on each lattice direction (re-searched within
+   2 degrees: slanted scenes repeat along tilted directions), both maps are
+   combs at the lens period; their harmonic scores over candidate periods
+   of 0.62-1.65 times the dominant one, summed, pick it (:func:`_lens_scale`).
+   The candidate lattice with the strongest comb wins (a coarser one at a
+   whole multiple of the period unless clearly weaker, :func:`_choose`).
 4. **Refinement.**  Each harmonic of the lens lattice along each direction
-   is located as the peak of the Hann-windowed 2D Fourier transform of a
-   lens-locked feature: the directional gradient magnitude inside the
-   boundary strips of the cut map (the sharp cut between micro-images),
-   and, where the dominant lattice is the lens lattice, the log intensity
-   (borders, vignetting, white image).  A robust weighted mean over the
-   harmonics and a least-squares fit of the reciprocal basis give pitch and
-   rotation; the phases of the fundamentals give the offset.
-5. **Inversion.**  The cross-power spectra of neighbouring micro-images (the
+   is located as the peak of the 2D Fourier transform of three lens-locked
+   features (the gradient inside the cut strips, the edge map, the log
+   intensity), read without a Hann window so that the peaks stay narrow
+   next to the content repeat.  Per feature a robust mean over the
+   harmonics and its standard error; the features are combined by inverse
+   variance (:func:`_combine`: the log intensity counts on smooth,
+   vignetted scenes and hardly on textured ones).  A least-squares fit of
+   the reciprocal basis gives pitch and rotation; one pitch for all
+   directions unless they measurably differ (:func:`_regularise`).
+5. **Offset.**  The symmetry axes of the boundary lines (cut lines or edge
+   map, whichever is the clearer) along each direction
+   (:func:`_symmetry`, :func:`_offset`).
+6. **Inversion.**  The cross-power spectra of neighbouring micro-images (the
    mean micro-image divided out) are summed; the peak is the content shift
    ``M`` between neighbours, forward (positive) for inverted micro-images.
-6. **Crop.**  The window of complete micro-images
+7. **Crop.**  The window of complete micro-images
    (:func:`holo2d.preprocess.complete_window`).
 
 The camera returned uses float centres (SPEC §2): pitch, offset and rotation
@@ -72,6 +83,7 @@ import click
 import numpy as np
 import scipy.fft as sfft
 from scipy import ndimage as ndi
+from scipy.signal.windows import tukey
 from skimage.feature import peak_local_max
 
 from holo2d._cli_common import common_options
@@ -91,13 +103,34 @@ _SAMPLES = 14.0
 #: pixel budget of the refinement stage (larger images are block-averaged)
 _PIXELS = 3.0e6
 #: micro-images in the window of the cut map (the whole image when it has fewer)
-_CUT_CELLS = 4000
+_CUT_CELLS = 2500
+#: fraction of each side tapered by the window of the refinement (:func:`_mean_free`)
+_TAPER = 0.15
 #: lags of the cut map, in units of the dominant period
 _LAG_RANGE = (0.6, 1.5)
 #: lens pitch / dominant period scanned by the lens-scale search
 _SCALE_RANGE = (0.62, 1.65)
 #: whitened log power a lattice peak needs to count as micro-lens structure
 _PEAK_MIN = 4.0
+#: cut energy (:func:`_cut_energy`) below which a periodic image is a texture, not micro-images
+_CUT_ENERGY_MIN = 0.015
+#: floor of the relative scatter of the harmonic estimates of one feature (:func:`_robust_mean`)
+_SE_FLOOR = 3e-4
+#: relative pitch difference between directions always taken as measurement noise (:func:`_regularise`)
+_ANISO_MIN = 5e-4
+#: candidate lattices scoring this fraction of the best are tried as well (:func:`_dominant_lattice`)
+_FAMILY = 0.85
+#: other candidate lattices are tried only with a rotation within this (degrees; micro-lens arrays are mounted aligned)
+_ALT_ROTATION = 10.0
+#: evidence ratio a finer candidate lattice needs over one at a multiple of its period (:func:`_choose`)
+_HARMONIC_MARGIN = 1.3
+#: the lens-scale search re-tries the direction this many half degrees either side (slanted
+#: scenes repeat along directions up to 2 degrees off the lens grid's)
+_ANGLE_STEPS = 4
+#: a comb direction this far (degrees) from the dominant lattice's replaces it (:func:`_candidate`)
+_ANGLE_OFF = 0.75
+#: samples of a map read by each profile of the lens-scale search (every so many rows above)
+_PROFILE_SAMPLES = 2.5e5
 #: offset of the log intensity, relative to the mean
 _LOG_EPS = 0.05
 
@@ -272,16 +305,20 @@ def _parallel(B: np.ndarray, v: np.ndarray):
     repeats with period ``1 / |g|`` for this ``g`` (``|v|`` on square grids,
     ``|v| / 2`` on hexagonal ones).
     """
-    best = None
+    best, closest = None, None
     nv = float(np.linalg.norm(v))
     for m1 in range(-3, 4):
         for m2 in range(-3, 4):
             g = B @ np.array([m1, m2], float)
             ng = float(np.linalg.norm(g))
-            if ng == 0 or g @ v <= 0 or abs(g[0] * v[1] - g[1] * v[0]) > 0.05 * ng * nv:
+            if ng == 0 or g @ v <= 0:
                 continue
-            if best is None or ng < best[2] - 1e-12:
+            sine = abs(g[0] * v[1] - g[1] * v[0]) / (ng * nv)
+            if closest is None or sine < closest[2]:
+                closest = (g, (m1, m2), sine)
+            if sine <= 0.05 and (best is None or ng < best[2] - 1e-12):
                 best = (g, (m1, m2), ng)
+    best = best or closest     # a strongly sheared basis: the best-aligned vector
     return best[0], best[1]
 
 
@@ -421,14 +458,17 @@ def _lattice_angle(Lw: np.ndarray, phi0: float, grid: str, fmin: float, span=4.0
 
 # ================================================================ 1. dominant lattice
 def _dominant_lattice(a: np.ndarray):
-    """The strongest lattice of the image: (basis A, grid, peak strength).
+    """The strongest lattices of the image: ``[(basis A, grid, peak strength), ...]``.
 
     The strongest peak of the whitened Welch spectrum (or its fundamental, if
     a peak sits at a half or a third of it) fixes a direction; the peaks at
     +-60 degrees (hexagonal) or +-90 degrees (square) with a similar radius
     decide the grid.  The result is the regular lattice of the mean radius
     and direction of those first-shell peaks (scenes with several depths
-    repeat at several scales along the same directions).
+    repeat at several scales along the same directions).  The first is the
+    strongest; the others are the distinct families (another grid type, or a
+    period outside 0.7-1.4 times theirs) of the candidates scoring at least
+    ``_FAMILY`` times as much.
     """
     h, w = a.shape[:2]
     T = min(1024 if h * w < 8e6 else 512, h, w) // 2 * 2
@@ -476,19 +516,29 @@ def _dominant_lattice(a: np.ndarray):
         harm = float(vals[sub].max()) if len(sub) else 0.0
         return float(vals[j1]) + best[0] + 0.5 * harm, best[1], best[2], a1
 
-    cands = [lattice_at(int(j)) for j in np.argsort(vals)[::-1][:6]]
-    _, grid, mem, a1 = max(cands, key=lambda c: c[0])
-    if len(mem) < 2:
+    cands = sorted((lattice_at(int(j)) for j in np.argsort(vals)[::-1][:6]), key=lambda c: -c[0])
+    if len(cands[0][2]) < 2:
         raise InputError("no micro-lens grid found in the image (it is periodic in one direction "
                          "only); give the geometry with --pitch or --camera")
-    wts = np.array([max(float(vals[j]), 1e-3) for j, _ in mem])
-    dev = np.array([((ang[j] - off - a1 + 90.0) % 180.0) - 90.0 for j, off in mem])
-    phi = math.radians(a1 + float(np.average(dev, weights=wts)))
-    rr = float(np.average([rad[j] for j, _ in mem], weights=wts))
-    offs = (0.0, math.pi / 2) if grid == "square" else (0.0, math.pi / 3)
-    B = np.column_stack([rr * np.array([math.cos(phi + o), math.sin(phi + o)]) for o in offs])
-    strength = float(min(vals[j] for j, _ in mem))
-    return _recip(B), grid, strength
+
+    def basis(grid, mem, a1):
+        wts = np.array([max(float(vals[j]), 1e-3) for j, _ in mem])
+        dev = np.array([((ang[j] - off - a1 + 90.0) % 180.0) - 90.0 for j, off in mem])
+        phi = math.radians(a1 + float(np.average(dev, weights=wts)))
+        rr = float(np.average([rad[j] for j, _ in mem], weights=wts))
+        offs = (0.0, math.pi / 2) if grid == "square" else (0.0, math.pi / 3)
+        B = np.column_stack([rr * np.array([math.cos(phi + o), math.sin(phi + o)]) for o in offs])
+        return _recip(B), grid, float(min(vals[j] for j, _ in mem)), 1.0 / rr
+
+    out = []
+    for sc, grid, mem, a1 in cands:
+        if len(mem) < 2 or sc < _FAMILY * cands[0][0]:
+            continue
+        fam = basis(grid, mem, a1)
+        # another family: another grid type, or a period the lens-scale search of the others misses
+        if all(f[1] != grid or not 0.7 < fam[3] / f[3] < 1.4 for f in out):
+            out.append(fam)
+    return [f[:3] for f in out]
 
 
 # ====================================================================== 2. cut map
@@ -597,6 +647,18 @@ def _cut_map(ell: np.ndarray, v: np.ndarray, lag_range=_LAG_RANGE, smooth: int =
     return E, vig
 
 
+def _cut_energy(ell: np.ndarray, cuts) -> float:
+    """Mean of the cut maps relative to the mean log-intensity gradient.
+
+    Micro-images show different parts of the scene, so their content stops
+    matching at the lens boundaries (0.03-0.5 on our real and synthetic
+    raws); a periodic texture (a chessboard, a fabric) repeats identically
+    from cell to cell and leaves no cuts (below 0.01).
+    """
+    gy, gx = np.gradient(ell)
+    return float(np.mean([float(E.mean()) for E in cuts]) / (float(np.hypot(gx, gy).mean()) + 1e-12))
+
+
 def _window(ell: np.ndarray, budget: float):
     """(y0, y1, x0, x1): the whole image, or the most textured of nine windows of
     ``budget`` pixels (same aspect), where the content shows the cuts best."""
@@ -652,14 +714,43 @@ def _harmonic_score(P: np.ndarray, binw: float, periods: np.ndarray, nh: int) ->
     return out
 
 
-def _lens_scale(ell: np.ndarray, A: np.ndarray, grid: str):
+def _edge_map(s: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Steps across direction ``u``: ``max(0, |u . grad s| - |u_perp . grad s|) / local mean``.
+
+    The lens boundaries facing ``u`` are lines of sharp steps along ``u``,
+    at the same place for every depth.  Subtracting the gradient across
+    ``u`` suppresses isotropic texture and the slanted boundaries of
+    hexagonal cells; the normalisation by the local mean (box of 5 samples,
+    a third of a micro-image on the block-averaged image) removes the
+    micro-lens vignetting, which scales the steps near the boundaries,
+    without the noise gain of a logarithm in dark corners.
+    """
+    gy, gx = np.gradient(s)
+    m = ndi.uniform_filter(s, 5, mode="nearest") + np.float32(_LOG_EPS * max(float(s.mean()), 1e-6))
+    e = np.abs(u[0] * gx + u[1] * gy) - np.abs(u[0] * gy - u[1] * gx)
+    np.maximum(e, 0.0, out=e)
+    return e / m
+
+
+def _lens_scale(ell: np.ndarray, s: np.ndarray, A: np.ndarray, grid: str):
     """Find the lens lattice among ``A / t`` (A: the dominant lattice, block px).
 
-    Returns (t, cut maps per direction, info).  See the module docstring.
+    ``ell`` is the log intensity and ``s`` the intensity (block-averaged).
+    Two lens-locked features are scored per direction: the cut map
+    (:func:`_cut_map`, where the content stops repeating) and the
+    normalised directional gradient (:func:`_edge_map`, the steps of the
+    boundary lines).  Each gives a harmonic score over candidate periods
+    (:func:`_harmonic_score`, normalised by its median); their sum picks the
+    lens period.  The cut map is robust to content edges that repeat at the
+    content period, the edge map to vignetting and noise (which swamp the
+    residuals of the cut map) and to smooth content.  Returns (t per
+    direction, the unit normal of the lens boundaries per direction (the
+    direction of the sharpest comb, within 2 degrees of the dominant
+    lattice's), cut maps per direction, info).
     """
     B = _recip(A)
     ts = np.arange(_SCALE_RANGE[0], _SCALE_RANGE[1] + 1e-9, 0.001)
-    scores = {"cut": [], "vignetting": []}
+    scores = {"cut": [], "edge": []}
     dirs = _directions(A, grid)
     geo = []
     for v in dirs:
@@ -671,50 +762,50 @@ def _lens_scale(ell: np.ndarray, A: np.ndarray, grid: str):
         H = _harmonic_score(_profile(F - F.mean(), u, stride=stride), 0.5, d * ts, nh)
         return H / max(float(np.median(H)), 1e-12)
 
-    maps = []
+    maps, angles = [], []
     for j, (v, (u, d)) in enumerate(zip(dirs, geo)):
         E, _ = _cut_map(ell, v, vignetting=False)
+        G = _edge_map(s, u)
         maps.append(E)
         # the comb is sharp only along the exact direction: the dominant
-        # lattice's may be a few tenths of a degree off on small images
+        # lattice's may be a few tenths of a degree off on small images, and
+        # up to 2 degrees on slanted scenes (the content repeat varies with depth)
         nh = int(np.clip(d / 3, 2, 8))
+        stride = max(1, int(round(E.size / _PROFILE_SAMPLES)))
         best = None
+        coarse = sorted(0.5 * np.arange(-_ANGLE_STEPS, _ANGLE_STEPS + 1.0), key=abs)
         for step in (0.5, 0.125):
             centre = 0.0 if best is None else best[0]
-            for da in centre + step * np.array([-2.0, -1.0, 0.0, 1.0, 2.0] if step == 0.5 else [-1.0, 1.0]):
+            for da in (coarse if step == 0.5 else centre + step * np.array([-1.0, 1.0])):
                 c, sn = math.cos(math.radians(da)), math.sin(math.radians(da))
                 ur = np.array([c * u[0] - sn * u[1], sn * u[0] + c * u[1]])
-                H = score(E, ur, d, nh, stride=2 if E.size > 8e5 else 1)
-                # another direction only if its comb is clearly sharper (not noise)
-                if best is None or H.max() > best[1].max() * (1.1 if best[0] == 0.0 else 1.0):
-                    best = (da, H, ur)
+                He, Hg = score(E, ur, d, nh, stride), score(G, ur, d, nh, stride)
+                H = He + Hg
+                # another direction only if its comb is clearly sharper (not noise),
+                # one more than a degree off only if much sharper
+                need = 1.3 if abs(da) > 1.2 else (1.1 if best is not None and best[0] == 0.0 else 1.0)
+                if best is None or H.max() > best[1].max() * need:
+                    best = (da, H, ur, He, Hg)
         geo[j] = (best[2], d)
-        scores["cut"].append(best[1])
+        angles.append(best[0])
+        scores["cut"].append(best[3])
+        scores["edge"].append(best[4])
     cut = np.sum(scores["cut"], axis=0)
-    ratio = _prominence(ts, cut)
-    used = "cut"
-    total = cut
-    i = int(np.argmax(cut))
-    if ratio < 1.1:
-        # the cuts are weak (strong vignetting or borders hide them): among the
-        # periods the cuts still support (within 10 % of their best score),
-        # take the one that vignetting and intensity show best
-        used = "cut+vignetting"
-        for v, (u, d) in zip(dirs, geo):
-            scores["vignetting"].append(score(_cut_map(ell, v)[1], u, d, 2))
-        total = cut + np.sum(scores["vignetting"], axis=0)
-        i = int(np.argmax(total))
+    total = cut + np.sum(scores["edge"], axis=0)
+    i = int(np.argmax(total))
     t = float(ts[i])
     # each direction on its own, within 2 % (anisotropic grids)
     per = []
     near = np.flatnonzero(np.abs(ts / t - 1) <= 0.02)
     for j in range(len(maps)):
-        Hj = scores["cut"][j] if used == "cut" else sum(scores[k][j] for k in scores)
-
+        Hj = scores["cut"][j] + scores["edge"][j]
         per.append(float(ts[near[np.argmax(Hj[near])]]))
-    info = {"t": t, "per_direction": per, "prominence": float(ratio), "evidence": used,
+    info = {"t": t, "per_direction": per, "prominence": float(_prominence(ts, total)),
+            "angles": [round(float(a), 3) for a in angles],
+            "score": float(total[i]) / len(dirs),
+            "prominence_cut": float(_prominence(ts, cut)), "evidence": "cut+edge",
             "prominence_total": float(_prominence(ts, total))}
-    return per, maps, info
+    return per, [u for u, _ in geo], maps, info
 
 
 def _prominence(ts: np.ndarray, score: np.ndarray) -> float:
@@ -759,6 +850,21 @@ def _windowed(F: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray((F - F.mean()) * wy[:, None] * wx[None, :], dtype=np.float32)
 
 
+def _mean_free(F: np.ndarray, taper: float | None = None) -> np.ndarray:
+    """F minus its mean times a Tukey window (flat top, cosine edges over
+    ``taper`` of each side, default ``_TAPER``; float32).
+
+    The lens harmonics are read with nearly the narrowest peaks (least
+    overlap with the content repeat nearby, a Hann window doubles their
+    width) and little leakage from the image edges.
+    """
+    h, w = F.shape
+    taper = _TAPER if taper is None else taper
+    wy = tukey(h, taper).astype(np.float32)
+    wx = tukey(w, taper).astype(np.float32)
+    return np.ascontiguousarray((F - F.mean()) * wy[:, None] * wx[None, :], dtype=np.float32)
+
+
 _OFFS = np.array([-1.0, 0.0, 1.0])
 #: the background of a peak is read this many quarter bins away
 _RING = np.array([-20.0, 20.0])
@@ -797,43 +903,80 @@ def _dtft_peaks(Fw: np.ndarray, g0s, iters: int = 3):
     return out
 
 
-def _refine_vector(features, g0: np.ndarray, nmax: int):
-    """Frequency of the lens lattice along one direction from its harmonics.
+def _robust_mean(est: np.ndarray, wts: np.ndarray):
+    """Weighted mean of frequency estimates without outliers, and its standard error.
 
-    ``features`` are windowed lens-locked images.  Harmonic ``n`` of each is
-    located by :func:`_dtft_peaks`, starting from ``n`` times the current
-    estimate, which is updated after every batch of harmonics (a weighted
-    mean of ``g_n / n``, weights ``n^2 SNR``; harmonics with an SNR below 4
-    are not used), so the start stays within a fraction of a bin of the
-    peak as ``n`` grows.  Finally the estimates more than 2.5 weighted
-    standard deviations from the weighted median (content leaking onto a
-    harmonic) are dropped.
+    Estimates more than 2.5 weighted standard deviations (of the magnitude)
+    from the weighted median are dropped (content leaking onto a harmonic).
+    The standard error (relative to ``|g|``) is the weighted scatter of all
+    the vectors about that mean (outliers included: a feature whose
+    harmonics disagree is suspect) over the square root of the effective
+    number kept, with a floor of ``_SE_FLOOR`` for the scatter (one or two
+    estimates).
+    Returns (mean vector, standard error, number kept).
     """
-    est, wts = [], []
-    g = np.asarray(g0, float)
-    batches = [range(1, 3), range(3, 6), range(6, 11), range(11, 17)]
-    for batch in batches:
-        ns = [n for n in batch if n <= nmax]
-        if not ns:
-            break
-        for Fw in features:
-            for n, (gn, _, snr) in zip(ns, _dtft_peaks(Fw, [n * g for n in ns])):
-                if snr > 4.0 and np.linalg.norm(gn / n - g) < 0.01 * np.linalg.norm(g):
-                    est.append(gn / n)
-                    wts.append(n * n * min(snr, 1e4))
-        if est:
-            g = (np.array(est) * np.array(wts)[:, None]).sum(axis=0) / np.sum(wts)
-    if not est:
-        return np.asarray(g0, float), 0.0, 0
-    est, wts = np.array(est), np.array(wts)
     mag = np.linalg.norm(est, axis=1)
     o = np.argsort(mag)
     cw = np.cumsum(wts[o])
     med = mag[o][np.searchsorted(cw, cw[-1] / 2)]
     sd = math.sqrt(float(np.sum(wts * (mag - med) ** 2) / wts.sum()))
     keep = np.abs(mag - med) <= max(2.5 * sd, 1e-5 * med)
-    g = (est[keep] * wts[keep, None]).sum(axis=0) / wts[keep].sum()
-    return g, float(wts[keep].sum()), int(keep.sum())
+    e, w = est[keep], wts[keep]
+    g = (e * w[:, None]).sum(axis=0) / w.sum()
+    # the scatter of all estimates: a feature that needed outliers dropped is suspect
+    scatter = float(np.sum(wts * np.sum((est - g) ** 2, axis=1)) / wts.sum()) / float(g @ g)
+    n_eff = float(w.sum()) ** 2 / float(np.sum(w * w))
+    return g, math.sqrt((scatter + _SE_FLOOR ** 2) / n_eff), int(keep.sum())
+
+
+def _combine(est, wts):
+    """Inverse-variance mean over features of their robust means (:func:`_robust_mean`).
+
+    A feature whose harmonics disagree (content leaking onto them: the
+    log intensity of a textured scene) gets little weight; one whose
+    harmonics agree (the cuts, or the vignetting of an almost uniform
+    scene) dominates.  Returns (g, total weight ``sum 1 / se^2``, number of
+    harmonics used) or None without any estimate.
+    """
+    parts = [_robust_mean(np.array(e), np.array(w)) for e, w in zip(est, wts) if e]
+    if not parts:
+        return None
+    iv = np.array([1.0 / se ** 2 for _, se, _ in parts])
+    g = sum(gi * wi for (gi, _, _), wi in zip(parts, iv)) / iv.sum()
+    return g, float(iv.sum()), int(sum(k for _, _, k in parts))
+
+
+def _refine_vector(features, g0: np.ndarray, nmax: int):
+    """Frequency of the lens lattice along one direction from its harmonics.
+
+    ``features`` are mean-free lens-locked images.  Harmonic ``n`` of each
+    is located by :func:`_dtft_peaks`, starting from ``n`` times the
+    current estimate, which is updated after every batch of harmonics (per
+    feature a weighted mean of ``g_n / n``, weights ``n^2 SNR``; harmonics
+    with an SNR below 4 are not used; the features combined by
+    :func:`_combine`), so the start stays within a fraction of a bin of
+    the peak as ``n`` grows.  Returns (g, weight, harmonics used).
+    """
+    est = [[] for _ in features]
+    wts = [[] for _ in features]
+    g = np.asarray(g0, float)
+    best = None
+    batches = [range(1, 3), range(3, 6), range(6, 11), range(11, 17)]
+    for batch in batches:
+        ns = [n for n in batch if n <= nmax]
+        if not ns:
+            break
+        for i, Fw in enumerate(features):
+            for n, (gn, _, snr) in zip(ns, _dtft_peaks(Fw, [n * g for n in ns])):
+                if snr > 4.0 and np.linalg.norm(gn / n - g) < 0.01 * np.linalg.norm(g):
+                    est[i].append(gn / n)
+                    wts[i].append(n * n * min(snr, 1e4))
+        best = _combine(est, wts) or best
+        if best is not None:
+            g = best[0]
+    if best is None:
+        return np.asarray(g0, float), 0.0, 0
+    return best
 
 
 def _upsample_to(E: np.ndarray, b_from: int, b_to: int, shape) -> np.ndarray:
@@ -845,39 +988,90 @@ def _upsample_to(E: np.ndarray, b_from: int, b_to: int, shape) -> np.ndarray:
     return E[iy[:, None], ix[None, :]]
 
 
-def _refine(s: np.ndarray, A: np.ndarray, grid: str, cuts, b_cut: int, b: int, use_intensity: bool):
+def _refine(s: np.ndarray, A: np.ndarray, grid: str, cuts, b_cut: int, b: int):
     """Refined lens lattice (in block px of ``s``) and its lens-locked features.
 
-    ``cuts`` are the cut maps (one per direction, block size ``b_cut``).  The
-    feature of direction ``v`` is the gradient magnitude along ``v`` inside
-    the (dilated) boundary strips of its cut map: the sharp cut between
-    neighbouring micro-images.  With ``use_intensity`` the log intensity
-    (vignetting, borders) is used as well.  Returns (A, [(windowed feature,
-    integer coordinates of its reciprocal vector)], info).
+    Per neighbour direction ``v`` three features give the harmonics of the
+    lens lattice along ``v`` (:func:`_refine_vector`, combined by their
+    consistency, :func:`_combine`): the gradient along ``v`` inside the
+    (dilated) boundary strips of its cut map (``cuts``, one per direction,
+    block size ``b_cut``: the sharp cut between neighbouring micro-images),
+    the edge map (:func:`_edge_map`) and the log intensity (vignetting,
+    borders, a white image).  Without cut maps (a white image) only the log
+    intensity.  The directions are combined by least squares on the
+    reciprocal basis and :func:`_regularise`.  Returns (A, B, [(windowed
+    cut lines, windowed edge map, integer coordinates of the reciprocal
+    vector, harmonics), ...], the windowed log intensity, info).
     """
     B = _recip(A)
     gy, gx = np.gradient(s)
-    cuts_ok = cuts is not None
-    if not cuts_ok:
-        cuts = [np.zeros_like(s)] * len(_directions(A, grid))
-    ell_w = _windowed(_log(s))
+    ell = _log(s)
+    ell_w = _windowed(ell)
+    ell0 = _mean_free(ell)
     found, info, lines = [], [], []
-    for v, E in zip(_directions(A, grid), cuts):
+    for j, v in enumerate(_directions(A, grid)):
         u = v / np.linalg.norm(v)
         g0, n = _parallel(B, v)
-        mask = ndi.maximum_filter(_upsample_to(E, b_cut, b, s.shape), max(3, int(round(5 * b_cut / b)) | 1))
-        mask = np.clip(mask / (float(np.percentile(mask, 95)) + 1e-12), 0.0, 1.0)
-        Fw = _windowed(np.abs(u[0] * gx + u[1] * gy) * mask)
         nmax = int(np.clip(0.42 / np.linalg.norm(g0), 1, 16))
-        feats = [Fw] if cuts_ok else []
-        if use_intensity or not cuts_ok:
-            feats.append(ell_w)
+        if cuts is None:
+            feats, line = [ell0], (None, None, n, nmax)
+        else:
+            mask = ndi.maximum_filter(_upsample_to(cuts[j], b_cut, b, s.shape), max(3, int(round(5 * b_cut / b)) | 1))
+            mask = np.clip(mask / (float(np.percentile(mask, 95)) + 1e-12), 0.0, 1.0)
+            cut = np.abs(u[0] * gx + u[1] * gy) * mask
+            edge = _edge_map(s, u)
+            # the cut lines need no taper: the cut map vanishes at the margins it cannot see
+            feats = [_mean_free(cut, 0.0), _mean_free(edge), ell0]
+            line = (_windowed(cut), _windowed(edge), n, nmax)
         g, wsum, used = _refine_vector(feats, g0, nmax)
         found.append((g, n, max(wsum, 1e-9)))
-        lines.append((Fw if cuts_ok else None, n, nmax))
+        lines.append(line)
         info.append({"harmonics": used})
-    Bn = _fit_basis(found)
+    Bn = _regularise(_fit_basis(found), found, grid, info)
     return _canonical(_recip(Bn), grid), Bn, lines, ell_w, info
+
+
+def _regularise(B: np.ndarray, found, grid: str, info) -> np.ndarray:
+    """The regular lattice (one pitch) unless the directions clearly disagree.
+
+    Each direction ``i`` measures the pitch ``p_i = c_i / |g_i|`` (``c_i``
+    the length of the reciprocal vector along it in the regular lattice of
+    pitch 1: square, or hexagonal with ``p_y = p_x sqrt(3) / 2``), with the
+    relative standard error ``1 / sqrt(weight)`` of :func:`_combine`.  When
+    the relative spread ``max |p_i / p - 1|`` is below ``max(4 se,
+    _ANISO_MIN)`` (``p`` their inverse-variance mean), the lattice of pitch
+    ``p`` is returned, its rotation the inverse-variance mean over all the
+    directions of their angles (three on hexagonal grids): a camera whose micro-images
+    are not measurably elliptical gets one pitch from all directions
+    (SPEC §2 allows ``pitch_x != pitch_y``; that is kept where measured).
+    ``info`` (one dict per direction) gets the pitch it measured.
+    """
+    A = _canonical(_recip(B), grid)
+    _, _, rot = _camera_params(A, grid)
+    k = math.sqrt(3) / 2 if grid == "hex" else 1.0
+    B0 = _recip(_lattice(1.0, k, rot, grid))
+    ps, ses = [], []
+    for (g, _, wt), d in zip(found, info):
+        c = float(np.linalg.norm(_parallel(B0, g)[0]))
+        ps.append(c / float(np.linalg.norm(g)))
+        ses.append(1.0 / math.sqrt(wt))
+        d["pitch"] = round(ps[-1], 4)
+    ps, ses = np.array(ps), np.array(ses)
+    iv = 1.0 / ses ** 2
+    p = float((ps * iv).sum() / iv.sum())
+    spread = float(np.max(np.abs(ps / p - 1)))
+    se = float(np.sqrt(np.max(ses) ** 2 + np.min(ses) ** 2))
+    if spread > max(4.0 * se, _ANISO_MIN):
+        return B
+    # the rotation from every direction (inverse-variance mean of their angles)
+    B00 = _recip(_lattice(1.0, k, 0.0, grid))
+    dev = []
+    for g, _, _ in found:
+        g0 = _parallel(B00, g)[0]
+        d = math.atan2(g[1], g[0]) - math.atan2(g0[1], g0[0])
+        dev.append((d + math.pi / 2) % math.pi - math.pi / 2)
+    rot = math.degrees(float((np.array(dev) * iv).sum() / iv.sum()))
+    return _recip(_lattice(p, k * p, rot, grid))
 
 
 # ========================================================================= 5. offset
@@ -924,38 +1118,40 @@ def _symmetry(Fw: np.ndarray, g: np.ndarray, nmax: int):
 
 
 def _offset(lines, ell_w, B: np.ndarray, grid: str, prefer_intensity: bool = False):
-    """A micro-image centre (block px) from the cut lines and the intensity.
+    """A micro-image centre (block px) from the boundary lines and the intensity.
 
-    Per neighbour direction the feature with the clearer symmetry
-    (:func:`_symmetry`) gives the phase of the centres: the cut lines lie on
-    the boundaries (half a pitch from the centres on square grids; on
+    ``lines`` holds per neighbour direction ``(cut lines, edge map, n,
+    nmax)``: two windowed images of the lens boundaries facing it (the
+    gradient inside the strips of the cut map, and :func:`_edge_map`).  The
+    symmetry points (:func:`_symmetry`) give the phase of the centres: the
+    boundaries lie half a pitch from the centres on square grids; on
     hexagonal grids, along a neighbour direction, the boundaries repeat at
-    half the pitch and include the projections of the centres), the
-    intensity (vignetting, borders) is brightest at the centres.  On
+    half the pitch and include the projections of the centres; the
+    intensity (vignetting, borders) is brightest at the centres.  One
+    feature serves all directions: of the two boundary images the one with
+    the clearer symmetry (summed quality), the intensity only where they are
+    missing, or with ``prefer_intensity`` where it is clearer still.  On
     hexagonal grids this fixes the centre up to a third of the lattice
     (centre or one of two hexagon vertices); the first-shell phases decide
     (the ring of boundaries is weakest, the intensity strongest, at the
-    centre).  The cut lines are used unless they are missing, or
-    ``prefer_intensity`` and the intensity is the clearer.  Returns (centre,
-    the feature used), or (None, None).
+    centre).  Returns (centre, the feature used), or (None, None).
     """
-    per = {"cuts": [], "intensity": []}
-    for Fw, n, nmax in lines:
+    per = {"cuts": [], "edges": [], "intensity": []}
+    for Fc, Fe, n, nmax in lines:
         g = B @ np.asarray(n, float)
-        for name, F in (("cuts", Fw), ("intensity", ell_w)):
+        for name, F in (("cuts", Fc), ("edges", Fe), ("intensity", ell_w)):
             t, q = _symmetry(F, g, nmax) if F is not None else (None, 0.0)
-            if t is not None and name == "cuts" and grid == "square":
+            if t is not None and name != "intensity" and grid == "square":
                 t = (t + 0.5) % 1.0
             per[name].append((g, t, q))
     usable = {k: v for k, v in per.items() if v and all(t is not None for _, t, _ in v)}
     if not usable:
         return None, None
-    # one feature for all directions: the cuts unless they are missing or much less clear
-    name = "cuts" if "cuts" in usable else "intensity"
-    if name == "cuts" and "intensity" in usable and prefer_intensity:
-        qc = sum(q for _, _, q in usable["cuts"])
-        qi = sum(q for _, _, q in usable["intensity"])
-        name = "intensity" if qi > qc else "cuts"
+    quality = {k: sum(q for _, _, q in v) for k, v in usable.items()}
+    boundary = [k for k in ("edges", "cuts") if k in usable]
+    name = max(boundary, key=quality.get) if boundary else "intensity"
+    if name != "intensity" and "intensity" in usable and prefer_intensity:
+        name = "intensity" if quality["intensity"] > quality[name] else name
     eqs = [(g, t) for g, t, _ in usable[name]]
     used = name
     G = np.array([g for g, _ in eqs[:2]])
@@ -963,13 +1159,14 @@ def _offset(lines, ell_w, B: np.ndarray, grid: str, prefer_intensity: bool = Fal
     if grid == "square":
         return c0, used
     A = _recip(B)
-    by_cuts = used == "cuts"
-    total = sum(Fw for Fw, _, _ in lines) if by_cuts else ell_w
+    by_lines = used != "intensity"
+    k = 0 if used == "cuts" else 1
+    total = sum(x[k] for x in lines) if by_lines else ell_w
     shell = [B @ np.asarray(k, float) for k in _first_shell(B)]
     zs = [complex(z[0, 0]) for z in _dtft(total, [(g[:1], g[1:]) for g in shell])]
     cands = [c0 + k * (A[:, 0] + A[:, 1]) / 3 for k in range(3)]
     val = [sum(np.real(z * np.exp(2j * np.pi * (g @ c))) for z, g in zip(zs, shell)) for c in cands]
-    return cands[int(np.argmin(val) if by_cuts else np.argmax(val))], used
+    return cands[int(np.argmin(val) if by_lines else np.argmax(val))], used
 
 
 def _centre(F: np.ndarray, B: np.ndarray, centre_phase: float):
@@ -1058,6 +1255,98 @@ def _neighbour_shift(a: np.ndarray, cam: Camera, max_pairs: int = 300):
     return out
 
 
+# ======================================================================= candidates
+def _candidate(src: np.ndarray, A_dom: np.ndarray, grid: str, lens: bool = True) -> dict:
+    """Stages 1-3 for one dominant lattice ``A_dom`` (px) of the image ``src``.
+
+    The image is block-averaged to about ``_SAMPLES`` samples per period,
+    the lattice refined on its spectrum (:func:`_refine_basis`,
+    :func:`_regular`, :func:`_lattice_angle`); with ``lens``, the cut map
+    and the lens scale (:func:`_lens_scale`) give the lens lattice ``A1``
+    (block px) and the evidence for it (the harmonic score of the lens
+    period per direction).  Raises InputError where the candidate cannot be
+    a lens grid (period out of range, no cuts).
+    """
+    h, w = src.shape[:2]
+    A_dom = _canonical(A_dom, grid)
+    px0, py0, _ = _camera_params(A_dom, grid)
+    short = min(px0, py0 if grid == "square" else px0)
+    if short < MIN_PITCH or 3 * max(px0, py0) > min(h, w):
+        raise InputError(f"no usable micro-lens grid: the strongest period ({short:.1f} px) is outside "
+                         "what this image can show (5 px up to a third of the image); "
+                         "give the geometry with --pitch or --camera")
+    b = max(1, int(short / _SAMPLES))
+    s = _block_gray(src, b)
+    if not np.isfinite(s).all():
+        raise InputError("image contains NaN or infinite values; replace them before calibration")
+    ell = _log(s)
+    Ls = _spectrum(ell)
+    Bs = _refine_basis(Ls, _recip(A_dom / b), rel=0.06)
+    Bs = _regular(Bs, grid, _lattice_angle(Ls, math.degrees(math.atan2(Bs[1, 0], Bs[0, 0])), grid, 0.5 * b / short))
+    As = _canonical(_recip(Bs), grid)
+    y0, y1, x0, x1 = _window(ell, _CUT_CELLS * abs(float(np.linalg.det(As))))
+    out = {"grid": grid, "b": b, "s": s, "ell": ell, "Bs": Bs, "As": As, "window": (y0, y1, x0, x1),
+           "evidence": 0.0}
+    if not lens:
+        return out
+    ell_r = ell[y0:y1, x0:x1]
+    per, normals, cuts, scale = _lens_scale(ell_r, s[y0:y1, x0:x1], As, grid)
+    vecs = []
+    for v, t, ur, da in zip(_directions(As, grid), per, normals, scale["angles"]):
+        g, n = _parallel(Bs, v)
+        if abs(da) > _ANGLE_OFF:
+            # the dominant lattice's direction is clearly off (a slanted scene): take the comb's
+            g = ur * float(np.linalg.norm(g)) * math.copysign(1.0, float(ur @ g))
+        vecs.append((g / t, n, 1.0))
+    scale["cut_energy"] = _cut_energy(ell_r, cuts)
+    if scale["cut_energy"] < _CUT_ENERGY_MIN:
+        px_d = _camera_params(As * b, grid)[0]
+        raise InputError("no micro-lens grid found in the image: its periodic pattern (period "
+                         f"{px_d:.1f} px) repeats identically from cell to cell, with no micro-image "
+                         "content cut at lens boundaries; give the geometry with --pitch or --camera")
+    out.update(cuts=cuts, scale=scale, A1=_canonical(_recip(_fit_basis(vecs)), grid),
+               evidence=float(scale["score"]))
+    return out
+
+
+def _grid_angle(A: np.ndarray, grid: str) -> float:
+    """Rotation (degrees) of a lattice, reduced to its symmetry (+-45 square, +-30 hex)."""
+    _, _, rot = _camera_params(_canonical(A, grid), grid)
+    per = 90.0 if grid == "square" else 60.0
+    return (rot + per / 2) % per - per / 2
+
+
+def _central(src: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """The central part of ``src`` holding about ``_CUT_CELLS`` cells of lattice ``A`` (px)."""
+    h, w = src.shape[:2]
+    f = min(1.0, math.sqrt(_CUT_CELLS * abs(float(np.linalg.det(A))) / (h * w)))
+    ch, cw = max(MIN_SIDE, int(h * f)), max(MIN_SIDE, int(w * f))
+    y0, x0 = (h - ch) // 2, (w - cw) // 2
+    return src[y0:y0 + ch, x0:x0 + cw]
+
+
+def _choose(tried: list) -> dict:
+    """The candidate lattice (:func:`_candidate`) with the best lens evidence.
+
+    A lattice at a whole multiple (2 or 3) of another's period with the
+    same grid is preferred unless the finer one's evidence is
+    ``_HARMONIC_MARGIN`` times larger: the comb of a lens lattice at period
+    ``p`` also scores at ``p / 2`` (its even harmonics), and a texture
+    finer than the micro-images is no lens grid.
+    """
+    best = max(tried, key=lambda c: c["evidence"])
+
+    def period(c):
+        return _camera_params(c["A1"] * c["b"], c["grid"])[0]
+
+    for c in sorted(tried, key=period, reverse=True):
+        r = period(c) / period(best)
+        if (c["grid"] == best["grid"] and any(abs(r - k) < 0.12 * k for k in (2, 3))
+                and c["evidence"] * _HARMONIC_MARGIN >= best["evidence"]):
+            return c
+    return best
+
+
 # ======================================================================= the pipeline
 def calibrate(image, white=None) -> Calibration:
     """Detect the micro-lens grid of a raw holoscopic image.
@@ -1113,55 +1402,48 @@ def calibrate(image, white=None) -> Calibration:
     if float(sample.max() - sample.min()) <= 1e-6 * max(1.0, float(np.abs(sample).max())):
         raise InputError("the image is constant: it shows no micro-lens structure to calibrate from")
 
-    # ---- 1. dominant lattice (lens or content repeat)
-    A_dom, grid, strength = _dominant_lattice(src)
-    A_dom = _canonical(A_dom, grid)
-    px0, py0, _ = _camera_params(A_dom, grid)
-    diag["dominant"] = {"grid": grid, "peak": round(strength, 3)}
+    # ---- 1-3. dominant lattice (lens or content repeat), cut map, lens scale
+    families = _dominant_lattice(src)
+    strength = families[0][2]
+    diag["dominant"] = {"grid": families[0][1], "peak": round(strength, 3)}
     if strength < _PEAK_MIN:
         raise InputError("no micro-lens grid found in the image (no clear periodic micro-image "
                          f"structure: peak {strength:.1f} < {_PEAK_MIN}); give the geometry with "
                          "--pitch or --camera")
-    short = min(px0, py0 if grid == "square" else px0)
-    if short < MIN_PITCH or 3 * max(px0, py0) > min(h, w):
-        raise InputError(f"no usable micro-lens grid: the strongest period ({short:.1f} px) is outside "
-                         "what this image can show (5 px up to a third of the image); "
-                         "give the geometry with --pitch or --camera")
-    b = max(1, int(short / _SAMPLES))
-    s = _block_gray(src, b)
-    if not np.isfinite(s).all():
-        raise InputError("image contains NaN or infinite values; replace them before calibration")
-    ell = _log(s)
-    Ls = _spectrum(ell)
-    Bs = _refine_basis(Ls, _recip(A_dom / b), rel=0.06)
-    Bs = _regular(Bs, grid, _lattice_angle(Ls, math.degrees(math.atan2(Bs[1, 0], Bs[0, 0])), grid, 0.5 * b / short))
-    As = _canonical(_recip(Bs), grid)
+    if white is not None:
+        families = families[:1]
+    tried = []
+    for k, (A_dom, grid, _) in enumerate(families):
+        if k and abs(_grid_angle(A_dom, grid)) > _ALT_ROTATION:
+            continue
+        try:
+            # other candidates are compared on a central crop (cheap); the winner is redone in full
+            c = _candidate(src if k == 0 else _central(src, A_dom), A_dom, grid, white is None)
+        except InputError:
+            if k == 0 and len(families) == 1:
+                raise
+            continue
+        c["family"] = k
+        tried.append(c)
+    if not tried:
+        raise InputError("no micro-lens grid found in the image: none of its periodic structures "
+                         "shows lens boundaries; give the geometry with --pitch or --camera")
+    cand = _choose(tried) if white is None else tried[0]
+    if cand["family"]:
+        k = cand["family"]
+        cand = dict(_candidate(src, families[k][0], families[k][1]), family=k, evidence=cand["evidence"])
+    grid, b, s, As = (cand[k] for k in ("grid", "b", "s", "As"))
+    y0, y1, x0, x1 = cand["window"]
     px_d, py_d, rot_d = _camera_params(As * b, grid)
-    diag["dominant"].update(pitch_x=round(px_d, 3), pitch_y=round(py_d, 3), rotation=round(rot_d, 3))
-    t1 = time.perf_counter()
-
-    # ---- 2-3. lens lattice: cut map, lens scale (on a window of at most _CUT_CELLS)
-    y0, y1, x0, x1 = _window(ell, _CUT_CELLS * abs(float(np.linalg.det(As))))
-    ell_r = ell[y0:y1, x0:x1]
+    diag["dominant"].update(grid=grid, pitch_x=round(px_d, 3), pitch_y=round(py_d, 3), rotation=round(rot_d, 3),
+                            candidates=[[c["grid"], round(_camera_params(c["As"] * c["b"], c["grid"])[0], 3),
+                                         round(c["evidence"], 3)] for c in tried])
     if white is None:
-        per, cuts, scale = _lens_scale(ell_r, As, grid)
-        diag["lens_scale"] = scale
-        vecs = []
-        for v, t in zip(_directions(As, grid), per):
-            g, n = _parallel(Bs, v)
-            vecs.append((g / t, n, 1.0))
-        A1 = _canonical(_recip(_fit_basis(vecs)), grid)
-        # the intensity shows the lens grid where the cuts are hidden (strong
-        # vignetting, borders) or absent (plenoptic 1.0: no disparity), i.e.
-        # where the dominant lattice is the lens lattice and the cuts are weak
-        # (the intensity of a content-dominated image leaks onto the lens harmonics)
-        use_intensity = abs(scale["t"] - 1) < 0.015 and (scale["evidence"] != "cut" or scale["prominence"] < 1.18)
+        cuts, scale, A1 = cand["cuts"], cand["scale"], cand["A1"]
     else:
         scale = {"t": 1.0, "evidence": "white image", "prominence": float("nan")}
-        diag["lens_scale"] = scale
-        A1 = As
-        cuts = None
-        use_intensity = True
+        A1, cuts = As, None
+    diag["lens_scale"] = scale
     t2 = time.perf_counter()
 
     # ---- 4. refinement in the same window, on (at most) _PIXELS pixels
@@ -1174,9 +1456,9 @@ def calibrate(image, white=None) -> Calibration:
         bp = b     # a huge image: the block-averaged one is nearly as fine, reuse it
     sp = s[y0:y1, x0:x1] if bp == b else _block_gray(src_r, bp)
     A1p = A1 * b / bp
-    A2, B2, lines, ell_w, rinfo = _refine(sp, A1p, grid, cuts, b, bp, use_intensity)
+    A2, B2, lines, ell_w, rinfo = _refine(sp, A1p, grid, cuts, b, bp)
     px_s, py_s, rot = _camera_params(A2, grid)
-    diag["refine"] = {"block": bp, "directions": rinfo, "intensity": bool(use_intensity)}
+    diag["refine"] = {"block": bp, "directions": rinfo}
     harmonics = [x["harmonics"] for x in rinfo]
     if min(harmonics) < 1 or sum(harmonics) < 4:
         raise InputError("no micro-lens grid found in the image: the periodic structure it has "
@@ -1184,7 +1466,7 @@ def calibrate(image, white=None) -> Calibration:
                          "give the geometry with --pitch or --camera")
 
     # ---- 5. offset: boundaries (cut lines) or bright centres (intensity)
-    c_s, used = _offset(lines, ell_w, B2, grid, prefer_intensity=use_intensity)
+    c_s, used = _offset(lines, ell_w, B2, grid, prefer_intensity=white is not None)
     diag["offset_from"] = used
     if c_s is None:
         c_s = _centre(_log(sp), B2, 0.0)
@@ -1209,7 +1491,7 @@ def calibrate(image, white=None) -> Calibration:
     from holo2d.preprocess import complete_window
     cam = complete_window(cam, (h, w))
     t4 = time.perf_counter()
-    diag["seconds"] = {"dominant": round(t1 - t_start, 3), "lens_scale": round(t2 - t1, 3),
+    diag["seconds"] = {"lattice": round(t2 - t_start, 3), "candidates": len(tried),
                        "refine": round(t3 - t2, 3), "inversion_crop": round(t4 - t3, 3),
                        "total": round(t4 - t_start, 3)}
     conf = _confidence(diag, shifts)

@@ -63,6 +63,9 @@ def complete_window(camera: Camera, shape) -> Camera:
     up, down, left, right = camera.crop
     inner = (h - up - down, w - left - right)
     c = camera.centres(inner)
+    if c.size == 0:
+        raise InputError(f"no complete micro-image of {camera.pitch_x:.1f} x {camera.pitch_y:.1f} px "
+                         f"fits the {inner[1]}x{inner[0]} image; check the pitch and offset")
     x0 = max(0, math.floor(c[..., 0].min() - camera.pitch_x / 2 + 1e-6))
     y0 = max(0, math.floor(c[..., 1].min() - camera.pitch_y / 2 + 1e-6))
     x1 = min(inner[1], math.ceil(c[..., 0].max() + camera.pitch_x / 2 - 1e-6))

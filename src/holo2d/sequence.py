@@ -260,13 +260,9 @@ def extract_sequence(source, output, camera: Camera | None = None, method: str =
         log.info("resuming %s: %d of %d frames already extracted", work, done, len(src))
     frames = src.frames(start=done)
     first = None
-    if camera is None:
+    if camera is None:   # detected once, on the first frame
         first = next(frames)
-        from holo2d.calibrate import calibrate
-        cal = calibrate(first)
-        camera = cal.camera
-        log.info("detected camera on the first frame: %s (confidence %.2f)",
-                 camera.to_dict(), cal.confidence)
+        camera = api.detect_camera(first)
     if not resuming:
         work.mkdir(exist_ok=True)
         atomic_write(work / MANIFEST, json.dumps(dict(record, camera=camera.to_dict()),
