@@ -35,6 +35,21 @@ def frames_dir(tmp_path, shot):
     return d
 
 
+def _ctrl_c_after(monkeypatch, frames: int):
+    """Make ``api.render`` raise KeyboardInterrupt (a Ctrl-C) once ``frames`` renders are done."""
+    real_render = api.render
+    calls = []
+
+    def render_then_stop(*args, **kwargs):
+        if len(calls) == frames:
+            raise KeyboardInterrupt
+        calls.append(1)
+        return real_render(*args, **kwargs)
+
+    monkeypatch.setattr(api, "render", render_then_stop)
+    return lambda: monkeypatch.setattr(api, "render", real_render)
+
+
 def test_each_frame_is_the_single_image_extraction_and_follows_the_depth(tmp_path, frames_dir, shot):
     res = extract_sequence(frames_dir, tmp_path / "out", CAM, height=HEIGHT)
     assert res.written == 3 and res.already_done == 0 and res.outputs == [tmp_path / "out"]
@@ -60,23 +75,14 @@ def test_each_frame_is_the_single_image_extraction_and_follows_the_depth(tmp_pat
 def test_interrupted_run_resumes_without_redoing_frames(tmp_path, frames_dir, monkeypatch):
     reference = extract_sequence(frames_dir, tmp_path / "ref", CAM, height=HEIGHT)
     assert reference.written == 3
-    calls = []
-    real_render = api.render
-
-    def render_then_stop(*args, **kwargs):
-        if len(calls) == 2:
-            raise KeyboardInterrupt        # Ctrl-C during the third frame
-        calls.append(1)
-        return real_render(*args, **kwargs)
-
-    monkeypatch.setattr(api, "render", render_then_stop)
+    restore = _ctrl_c_after(monkeypatch, 2)          # Ctrl-C during the third frame
     with pytest.raises(KeyboardInterrupt):
         extract_sequence(frames_dir, tmp_path / "out", CAM, height=HEIGHT)
     assert not (tmp_path / "out").exists()          # no output until every frame is done
     work = tmp_path / "out.partial"
     assert sorted(p.name for p in work.glob("*.png")) == ["f000.png", "f001.png"]
     assert not list(work.glob(".*.part"))          # no half-written frame left
-    monkeypatch.setattr(api, "render", real_render)
+    restore()
     res = extract_sequence(frames_dir, tmp_path / "out", CAM, height=HEIGHT)
     assert (res.already_done, res.written) == (2, 1)
     for name in ("f000.png", "f001.png", "f002.png"):
@@ -223,19 +229,10 @@ def test_frame_names_of_a_video(tmp_path, shot):
 
 
 def test_resume_with_other_input_files_is_refused(tmp_path, frames_dir, monkeypatch):
-    calls = []
-    real_render = api.render
-
-    def render_once(*args, **kwargs):
-        if calls:
-            raise KeyboardInterrupt
-        calls.append(1)
-        return real_render(*args, **kwargs)
-
-    monkeypatch.setattr(api, "render", render_once)
+    restore = _ctrl_c_after(monkeypatch, 1)
     with pytest.raises(KeyboardInterrupt):
         extract_sequence(frames_dir, tmp_path / "out", CAM, height=HEIGHT)
-    monkeypatch.setattr(api, "render", real_render)
+    restore()
     other = tmp_path / "other"
     other.mkdir()
     for p in sorted(frames_dir.iterdir()):      # same names, other content
@@ -248,20 +245,11 @@ def test_resume_with_other_input_files_is_refused(tmp_path, frames_dir, monkeypa
 
 
 def test_stale_temporary_files_are_not_published(tmp_path, frames_dir, monkeypatch):
-    real_render = api.render
-    calls = []
-
-    def render_then_stop(*args, **kwargs):
-        if len(calls) == 1:
-            raise KeyboardInterrupt
-        calls.append(1)
-        return real_render(*args, **kwargs)
-
-    monkeypatch.setattr(api, "render", render_then_stop)
+    restore = _ctrl_c_after(monkeypatch, 1)
     with pytest.raises(KeyboardInterrupt):
         extract_sequence(frames_dir, tmp_path / "out", CAM, height=HEIGHT)
     (tmp_path / "out.partial" / ".f001.png.x1y2.part").write_bytes(b"half a png")  # a SIGKILL
-    monkeypatch.setattr(api, "render", real_render)
+    restore()
     extract_sequence(frames_dir, tmp_path / "out", CAM, height=HEIGHT)
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
         f".{MANIFEST}", "f000.png", "f001.png", "f002.png"]
@@ -301,16 +289,7 @@ def test_a_video_with_more_frames_than_announced_is_refused(tmp_path, shot, monk
 
 
 def test_ctrl_c_says_how_to_resume(tmp_path, frames_dir, cli, capsys, monkeypatch):
-    real_render = api.render
-    calls = []
-
-    def render_then_stop(*args, **kwargs):
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-        calls.append(1)
-        return real_render(*args, **kwargs)
-
-    monkeypatch.setattr(api, "render", render_then_stop)
+    _ctrl_c_after(monkeypatch, 2)
     CAM.save(tmp_path / "cam.toml")
     with pytest.raises(SystemExit) as stop:
         from holo2d.cli import main
