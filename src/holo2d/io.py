@@ -22,9 +22,11 @@ from holo2d.errors import InputError
 
 READ_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
 WRITE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp")
-#: zlib level of written PNGs: 4 encodes a 1080p RGB image about 4x faster than
-#: the default 6 for files about 7 % larger (docs/benchmarks.md, "Whole command").
+#: zlib settings of written PNGs: level 4 with the run-length strategy (Z_RLE, after
+#: PNG's adaptive row filters) encodes 2-6x faster than the default level 6 and gives
+#: smaller files on every image measured (docs/benchmarks.md, "Whole command and video").
 PNG_LEVEL = 4
+PNG_STRATEGY = 3
 
 __all__ = ["read_image", "write_image", "read_sequence", "sequence_paths",
            "atomic_write", "atomic_path", "check_output_path", "tagged_path", "refuse_existing", "to_float", "read_text"]
@@ -245,7 +247,7 @@ def encode_image(image, suffix: str, bits: int = 8) -> bytes:
     q = _quantise(image, bits)
     if suffix == ".png":
         import imagecodecs
-        return imagecodecs.png_encode(q, level=PNG_LEVEL)
+        return imagecodecs.png_encode(q, level=PNG_LEVEL, strategy=PNG_STRATEGY)
     if suffix in (".tif", ".tiff"):
         import io as _io
         import tifffile
