@@ -104,6 +104,8 @@ _SAMPLES = 14.0
 _PIXELS = 3.0e6
 #: micro-images in the window of the cut map (the whole image when it has fewer)
 _CUT_CELLS = 2500
+#: micro-images of the central crop on which other candidate lattices are compared
+_ALT_CELLS = 800
 #: fraction of each side tapered by the window of the refinement (:func:`_mean_free`)
 _TAPER = 0.15
 #: lags of the cut map, in units of the dominant period
@@ -1317,9 +1319,9 @@ def _grid_angle(A: np.ndarray, grid: str) -> float:
 
 
 def _central(src: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """The central part of ``src`` holding about ``_CUT_CELLS`` cells of lattice ``A`` (px)."""
+    """The central part of ``src`` holding about ``_ALT_CELLS`` cells of lattice ``A`` (px)."""
     h, w = src.shape[:2]
-    f = min(1.0, math.sqrt(_CUT_CELLS * abs(float(np.linalg.det(A))) / (h * w)))
+    f = min(1.0, math.sqrt(_ALT_CELLS * abs(float(np.linalg.det(A))) / (h * w)))
     ch, cw = max(MIN_SIDE, int(h * f)), max(MIN_SIDE, int(w * f))
     y0, x0 = (h - ch) // 2, (w - cw) // 2
     return src[y0:y0 + ch, x0:x0 + cw]
