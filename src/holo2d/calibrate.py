@@ -122,6 +122,11 @@ _SE_FLOOR = 3e-4
 _ANISO_MIN = 5e-4
 #: candidate lattices scoring this fraction of the best are tried as well (:func:`_dominant_lattice`)
 _FAMILY = 0.85
+#: ... and for those of the other grid type at least _COARSE_RATIO times coarser than the strongest
+_FAMILY_COARSE = 0.6
+_COARSE_RATIO = 1.5
+#: strongest spectral peaks through which candidate lattices are built
+_LATTICE_PEAKS = 12
 #: other candidate lattices are tried only with a rotation within this (degrees; micro-lens arrays are mounted aligned)
 _ALT_ROTATION = 10.0
 #: evidence ratio a finer candidate lattice needs over one at a multiple of its period (:func:`_choose`)
@@ -518,7 +523,10 @@ def _dominant_lattice(a: np.ndarray):
         harm = float(vals[sub].max()) if len(sub) else 0.0
         return float(vals[j1]) + best[0] + 0.5 * harm, best[1], best[2], a1
 
-    cands = sorted((lattice_at(int(j)) for j in np.argsort(vals)[::-1][:6]), key=lambda c: -c[0])
+    order = np.argsort(vals)[::-1]
+    cands = sorted((lattice_at(int(j)) for j in order[:6]), key=lambda c: -c[0])
+    # the next strongest peaks only for a coarse lattice of the other grid type (below)
+    extra = [lattice_at(int(j)) for j in order[6:_LATTICE_PEAKS]]
     if len(cands[0][2]) < 2:
         raise InputError("no micro-lens grid found in the image (it is periodic in one direction "
                          "only); give the geometry with --pitch or --camera")
@@ -533,10 +541,18 @@ def _dominant_lattice(a: np.ndarray):
         return _recip(B), grid, float(min(vals[j] for j, _ in mem)), 1.0 / rr
 
     out = []
-    for sc, grid, mem, a1 in cands:
-        if len(mem) < 2 or sc < _FAMILY * cands[0][0]:
+    first = None
+    for sc, grid, mem, a1, more in [c + (False,) for c in cands] + [c + (True,) for c in extra]:
+        if len(mem) < 2:
             continue
         fam = basis(grid, mem, a1)
+        if first is None:
+            first = fam
+        # a lattice of the other grid type, much coarser than the strongest one, may be the
+        # lens grid under a fine texture (its peaks are weaker): it is kept at a lower score
+        coarse = grid != first[1] and fam[3] >= _COARSE_RATIO * first[3]
+        if (more and not coarse) or sc < (_FAMILY_COARSE if coarse else _FAMILY) * cands[0][0]:
+            continue
         # another family: another grid type, or a period the lens-scale search of the others misses
         if all(f[1] != grid or not 0.7 < fam[3] / f[3] < 1.4 for f in out):
             out.append(fam)
