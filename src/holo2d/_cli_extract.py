@@ -220,7 +220,7 @@ def _extract_sequence(raw, out, method, cam, pov_xy, patches, options, height, f
                       stereo, grid_views, view_step, combined, patch_map, save_camera, fps, crf):
     """``extract`` on a video or frame sequence (:func:`holo2d.sequence.extract_sequence`)."""
     from holo2d import api
-    from holo2d.sequence import extract_sequence
+    from holo2d.sequence import extract_sequence, work_folder
 
     if patches is not None and len(patches) > 1:
         raise InputError("a --patch range gives several images per frame; give one M for a "
@@ -236,7 +236,7 @@ def _extract_sequence(raw, out, method, cam, pov_xy, patches, options, height, f
                                patch=None if patches is None else patches[0], height=height,
                                fit=fit, bits=bits, fps=fps, crf=crf, **options)
     except KeyboardInterrupt:
-        work = out.with_name(out.name + ".partial")
+        work = work_folder(out)
         if work.is_dir():
             n = len(list(work.glob("*.png"))) // len(views)
             click.echo(f"holo2d: stopped; {n} extracted frame(s) kept in '{work}': give the "

@@ -21,6 +21,7 @@ or of an image sequence (a folder or a glob, :func:`holo2d.io.sequence_paths`):
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import logging
 import shutil
@@ -29,10 +30,12 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+from holo2d import api
 from holo2d.camera import Camera
 from holo2d.errors import InputError
 from holo2d.io import (atomic_path, atomic_write, check_output_path, read_image, refuse_existing,
                        sequence_paths, tagged_path, write_image)
+from holo2d.progress import progress
 from holo2d.video import encode_video, is_video, read_video, video_info
 
 __all__ = ["FrameSource", "SequenceResult", "extract_sequence", "frame_source", "is_sequence"]
@@ -134,7 +137,9 @@ class SequenceResult:
     camera: Camera
 
 
-def _work_folder(out: Path) -> Path:
+def work_folder(out) -> Path:
+    """The folder beside ``out`` where a run keeps its finished frames until all are done."""
+    out = Path(out)
     return out.with_name(out.name + ".partial")
 
 
@@ -228,9 +233,6 @@ def extract_sequence(source, output, camera: Camera | None = None, method: str =
     >>> res.outputs, res.written                                                 # doctest: +SKIP
     ([PosixPath('shot_2d.mp4')], 250)
     """
-    from holo2d import api
-    from holo2d.progress import progress
-
     if "patch_map" in options:
         raise InputError("a patch-size map is written for single images only; extract one "
                          "frame to see it")
@@ -245,11 +247,12 @@ def extract_sequence(source, output, camera: Camera | None = None, method: str =
     for dest in (tagged_path(out, tag) for tag in tags) if to_video else ():
         if dest.exists():
             refuse_existing(dest)
+    # as the manifest will hold them (JSON types), so that a resumed run compares equal
     settings = json.loads(json.dumps(
         {"method": method, "views": [[t, list(p)] for t, p in views], "patch": patch,
          "height": height, "fit": fit, "bits": 8 if to_video else bits, "options": options}))
     record = {"holo2d": 1, "inputs": src.fingerprint(), "frames": len(src), "settings": settings}
-    work = _work_folder(out)
+    work = work_folder(out)
     resuming = (work / MANIFEST).exists()
     camera = _resume_state(work, record, camera)
     done = 0
@@ -268,10 +271,9 @@ def extract_sequence(source, output, camera: Camera | None = None, method: str =
         atomic_write(work / MANIFEST, json.dumps(dict(record, camera=camera.to_dict()),
                                                  indent=1).encode())
     if first is not None:
-        frames = _chain(first, frames)
-    written = _render_frames(api, progress, frames, src, done, work, camera, method, views,
-                             settings["bits"], to_video, dict(patch=patch, height=height, fit=fit,
-                                                               **options))
+        frames = itertools.chain([first], frames)
+    written = _render_frames(frames, src, done, work, camera, method, views, settings["bits"],
+                             to_video, dict(patch=patch, height=height, fit=fit, **options))
     if done + written != len(src):
         raise InputError(f"'{src.source}' gave {done + written} of its {len(src)} frames; "
                          "check that it is complete")
@@ -279,8 +281,8 @@ def extract_sequence(source, output, camera: Camera | None = None, method: str =
     return SequenceResult(outputs, written, done, camera)
 
 
-def _render_frames(api, progress, frames, src, done, work, camera, method, views, bits,
-                   to_video, render_options) -> int:
+def _render_frames(frames, src, done, work, camera, method, views, bits, to_video,
+                   render_options) -> int:
     """Render and write the frames from index ``done``; the number written."""
     written = 0
     size = None
@@ -315,11 +317,6 @@ def _render_frames(api, progress, frames, src, done, work, camera, method, views
     return written
 
 
-def _chain(first, rest):
-    yield first
-    yield from rest
-
-
 def _prefetch(frames):
     """Iterate over ``frames`` with the next one decoded in a thread meanwhile."""
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="holo2d-read") as reader:
@@ -347,8 +344,6 @@ def _publish(work: Path, out: Path, src: FrameSource, tags, to_video: bool, fps:
         (work / MANIFEST).rename(work / f".{MANIFEST}")
         work.rename(out)
         return [out]
-    from holo2d.progress import progress
-
     dests = [tagged_path(out, tag) for tag in tags]
     with contextlib.ExitStack() as stack:
         temps = [stack.enter_context(atomic_path(d, suffix=f".part{d.suffix}")) for d in dests]

@@ -16,7 +16,10 @@ import numpy as np
 from holo2d.errors import InputError
 from holo2d.io import _quantise, atomic_path, check_output_path
 
-VIDEO_SUFFIXES = (".mp4", ".mov", ".m4v", ".mkv", ".avi", ".webm")
+#: video file suffix -> FFmpeg container
+_CONTAINERS = {".mp4": "mp4", ".mov": "mov", ".m4v": "mp4", ".mkv": "matroska", ".avi": "avi",
+               ".webm": "webm"}
+VIDEO_SUFFIXES = tuple(_CONTAINERS)
 
 __all__ = ["VIDEO_SUFFIXES", "VideoInfo", "encode_video", "is_video", "read_video", "video_info",
            "write_video"]
@@ -240,10 +243,6 @@ def encode_video(path, frames: Iterable[np.ndarray], fps: float, *, crf: int = 1
         for packet in stream.encode():
             container.mux(packet)
     return count
-
-
-_CONTAINERS = {".mp4": "mp4", ".m4v": "mp4", ".mov": "mov", ".mkv": "matroska", ".avi": "avi",
-               ".webm": "webm"}
 
 
 def _as_rgb8(frame) -> np.ndarray:
