@@ -12,6 +12,9 @@ Run:  python benchmarks/bench_calibrate.py [--repeat N] [--sweep N] [--seed S]
   signs, noise 0-0.02, vignetting 0-0.4, about 24 micro-images across,
   at most 2000 px) and the distribution of the errors against the issue's
   limits (pitch 0.02 px, rotation 0.05 deg, offset 0.3 px).
+* ``--dapbe`` (with ``--sweep``): per case also the PSNR against the
+  ground truth (SPEC §4, 200 px high) of DAPBe with the detected camera and
+  with the true one; the issue asks for at most 0.3 dB between them.
 """
 from __future__ import annotations
 
@@ -75,7 +78,26 @@ def speed(repeat: int) -> None:
           f"inverted {cam.inverted}, confidence {cal.confidence:.2f}; stages {cal.diagnostics['seconds']}")
 
 
-def sweep(n: int, seed: int) -> None:
+def _uncropped(cam: Camera) -> Camera:
+    """A detected camera expressed on the whole raw (its crop window undone)."""
+    up, _, left, _ = cam.crop
+    return cam.replace(crop=(0, 0, 0, 0), offset_x=cam.offset_x + left, offset_y=cam.offset_y + up)
+
+
+def dapbe_loss(s, cam: Camera, height: int = 200) -> tuple[float, float]:
+    """PSNR (dB) of DAPBe against the ground truth with the true and with the detected camera."""
+    import holo2d
+    from holo2d.metrics import psnr
+
+    gt = s.gt(out_height=height)
+    out = []
+    for c in (s.camera, _uncropped(cam)):
+        img = holo2d.dapbe(holo2d.prepare(s.raw, c), out_height=height)
+        out.append(psnr(img, gt) if img.shape == gt.shape else float("nan"))
+    return out[0], out[1]
+
+
+def sweep(n: int, seed: int, with_dapbe: bool = False) -> None:
     rows, fails = [], []
     for case in random_cases(n, seed=seed):
         s = render(case)
@@ -89,9 +111,13 @@ def sweep(n: int, seed: int) -> None:
         e["seconds"] = time.perf_counter() - t
         e["ok"] = e["pitch"] <= 0.02 and e["rotation"] <= 0.05 and e["offset"] <= 0.3 and e["grid"] and e["inverted"]
         rows.append((case, e))
+        extra = ""
+        if with_dapbe:
+            e["psnr_true"], e["psnr_auto"] = dapbe_loss(s, cam)
+            extra = f" DAPBe {e['psnr_true']:.2f} / {e['psnr_auto']:.2f} dB"
         print(f"{'ok ' if e['ok'] else 'BAD'} {case['id']:48s} {case['scene']:12s} pitch {e['pitch']:.4f} "
               f"rot {e['rotation']:.4f} offset {e['offset']:.3f} grid {e['grid']} inv {e['inverted']} "
-              f"{e['seconds']:.2f} s", flush=True)
+              f"{e['seconds']:.2f} s{extra}", flush=True)
     ok = sum(e["ok"] for _, e in rows)
     print(f"\n{ok} of {n} within all limits; {len(fails)} raised: {fails}")
     for key in ("pitch", "rotation", "offset"):
@@ -99,6 +125,10 @@ def sweep(n: int, seed: int) -> None:
         print(f"  {key}: median {np.median(v):.4f}, 90th percentile {np.percentile(v, 90):.4f}, max {v.max():.4f}")
     print(f"  grid right {sum(e['grid'] for _, e in rows)}/{len(rows)}, "
           f"inversion right {sum(e['inverted'] for _, e in rows)}/{len(rows)}")
+    if with_dapbe:
+        loss = np.array([e["psnr_true"] - e["psnr_auto"] for _, e in rows])
+        print(f"  DAPBe loss (true - detected camera): median {np.nanmedian(loss):+.3f} dB, "
+              f"max {np.nanmax(loss):+.3f} dB, within 0.3 dB {int(np.sum(loss <= 0.3))}/{len(rows)}")
 
 
 def main(argv=None):
@@ -107,11 +137,12 @@ def main(argv=None):
     ap.add_argument("--sweep", type=int, default=0, help="also run a sweep of N random raws")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-speed", action="store_true")
+    ap.add_argument("--dapbe", action="store_true", help="with --sweep: DAPBe PSNR, detected vs true camera")
     args = ap.parse_args(argv)
     if not args.no_speed:
         speed(args.repeat)
     if args.sweep:
-        sweep(args.sweep, args.seed)
+        sweep(args.sweep, args.seed, args.dapbe)
 
 
 if __name__ == "__main__":

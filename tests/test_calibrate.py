@@ -5,8 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from holo2d.calibrate import (Calibration, _camera_params, _canonical, _choose, _combine, _directions,
-                              _edge_map, _lattice, _parallel, _recip, _reduce, _regularise, calibrate)
+from holo2d.calibrate import (Calibration, _camera_params, _canonical, _choose, _comb_snr, _combine, _directions,
+                              _edge_map, _lattice, _parallel, _recip, _reduce, _regularise, _rival_scales,
+                              calibrate)
 from holo2d.camera import Camera
 from holo2d.errors import InputError
 from holo2d.io import read_image, write_image
@@ -254,3 +255,25 @@ def test_edge_map_sees_steps_across_its_direction_only():
     across = _edge_map(img, np.array([1.0, 0.0]))
     along = _edge_map(img, np.array([0.0, 1.0]))
     assert across[:, 19:21].min() > 0.5 and along.max() == 0.0
+
+
+def test_rival_scales_keeps_near_equal_peaks_best_first():
+    ts = np.arange(0.6, 2.0, 0.001)
+    score = (1.0 + 3.0 * np.exp(-((ts - 1.17) / 0.004) ** 2) + 2.9 * np.exp(-((ts - 1.54) / 0.004) ** 2)
+             + 2.0 * np.exp(-((ts - 0.8) / 0.004) ** 2) + 2.95 * np.exp(-((ts - 1.185) / 0.004) ** 2))
+    got = [round(float(ts[k]), 2) for k in _rival_scales(ts, score)]
+    assert got == [1.17, 1.54]    # 1.185 is within 3 % of the best, 0.8 far below it
+
+
+def test_comb_snr_prefers_the_true_period_to_a_rival_its_half_and_its_double():
+    """Lines of boundaries every 30 samples (with noise and a weaker comb at 39.5)."""
+    rng = np.random.default_rng(0)
+    h, w = 420, 540
+    yy, xx = np.mgrid[0:h, 0:w] + 0.5
+    comb = lambda x, p: np.exp(-(((x + 0.5 * p) % p - 0.5 * p) / 1.2) ** 2)   # noqa: E731
+    maps = [comb(xx, 30.0) + 0.6 * comb(xx, 39.5) + 0.3 * rng.standard_normal((h, w)),
+            comb(yy, 30.0) + 0.6 * comb(yy, 39.5) + 0.3 * rng.standard_normal((h, w))]
+    maps = [m.astype(np.float32) for m in maps]
+    units = [np.array([1.0, 0.0]), np.array([0.0, 1.0])]
+    snr = {d: _comb_snr(maps, maps, [(u, d) for u in units]) for d in (30.0, 39.5, 15.0, 60.0)}
+    assert snr[30.0] > max(snr[39.5], snr[15.0], snr[60.0]), snr

@@ -6,16 +6,29 @@ grids, upright and inverted micro-images, sensor noise 0-0.02 and micro-lens
 vignetting 0-0.4, about 24 micro-images across the height.  Required: pitch
 error <= 0.02 px, rotation error <= 0.05 degrees, offset error <= 0.3 px
 (modulo the lattice), grid type and inversion right.  A larger sweep is
-``benchmarks/bench_calibrate.py --sweep``.
+``benchmarks/bench_calibrate.py --sweep``; three of its cases that went wrong
+before (not used while tuning the fixes) are tested here as well.
 """
 import pytest
 
 from holo2d.calibrate import calibrate
 
-from _calibrate_cases import ci_cases, errors, render
+from _calibrate_cases import ci_cases, errors, random_cases, render
 
 
-@pytest.mark.parametrize("case", [pytest.param(c, id=c["id"]) for c in ci_cases()])
+#: cases of the benchmark sweep (seed, index) that once failed: a slanted hexagonal scene whose
+#: lattice directions disagreed, two lens scales whose profile combs tie, and a hexagonal lens
+#: grid under a fine hexagonal texture that outscored it when scored on more micro-images
+REGRESSIONS = [(2, 17), (4, 18), (1, 18)]
+
+
+def _regression(seed, i):
+    return random_cases(i + 1, seed=seed)[i]
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, id=c["id"]) for c in ci_cases()]
+                         + [pytest.param(_regression(s, i), id=f"seed{s}-{_regression(s, i)['id']}")
+                            for s, i in REGRESSIONS])
 def test_sweep_case(case):
     synthetic = render(case)
     cal = calibrate(synthetic.raw)

@@ -41,12 +41,15 @@ Method
    content and the depth.  The edge map (:func:`_edge_map`): the steps
    across the direction, normalised by the local mean (vignetting) --
    robust where vignetting and noise swamp the residuals of the cut map.
-3. **Lens scale.**  Projected on each lattice direction (re-searched within
-   2 degrees: slanted scenes repeat along tilted directions), both maps are
-   combs at the lens period; their harmonic scores over candidate periods
-   of 0.62-1.65 times the dominant one, summed, pick it (:func:`_lens_scale`).
-   The candidate lattice with the strongest comb wins (a coarser one at a
-   whole multiple of the period unless clearly weaker, :func:`_choose`).
+3. **Lens scale.**  Projected on each lattice direction (turned together
+   by up to 2 degrees: slanted scenes repeat along tilted directions), both
+   maps are combs at the lens period; their harmonic scores over candidate
+   periods of 0.62-1.65 times the dominant one, summed, pick it
+   (:func:`_lens_scale`); near-equal rivals are told apart by their 2D
+   harmonics (:func:`_comb_snr`).  Of several candidate lattices, each
+   scored on as many of its own micro-images, the one with the strongest
+   comb wins (a coarser one at a whole multiple of the period unless clearly
+   weaker, :func:`_choose`).
 4. **Refinement.**  Each harmonic of the lens lattice along each direction
    is located as the peak of the 2D Fourier transform of three lens-locked
    features (the gradient inside the cut strips, the edge map, the log
@@ -118,6 +121,11 @@ _PEAK_MIN = 4.0
 _CUT_ENERGY_MIN = 0.015
 #: floor of the relative scatter of the harmonic estimates of one feature (:func:`_robust_mean`)
 _SE_FLOOR = 3e-4
+#: systematic relative error of the lens frequency read on the log intensity of a raw with
+#: content (median 9e-4 on 60 sweep raws, against 5e-5 to 8e-5 for the cut lines and the edge
+#: map, whose harmonics scatter as much but agree on the truth): it counts where the boundary
+#: features are poor (smooth scenes), not where they are good
+_LOG_BIAS = 5e-4
 #: relative pitch difference between directions always taken as measurement noise (:func:`_regularise`)
 _ANISO_MIN = 5e-4
 #: candidate lattices scoring this fraction of the best are tried as well (:func:`_dominant_lattice`)
@@ -129,6 +137,10 @@ _COARSE_RATIO = 1.5
 _LATTICE_PEAKS = 12
 #: other candidate lattices are tried only with a rotation within this (degrees; micro-lens arrays are mounted aligned)
 _ALT_ROTATION = 10.0
+#: fewer rows or columns of complete micro-images than this lower the confidence
+_FEW_CELLS = 12
+#: lens scales whose comb scores within this of the best are told apart by their 2D harmonics
+_RIVAL = 0.9
 #: evidence ratio a finer candidate lattice needs over one at a multiple of its period (:func:`_choose`)
 _HARMONIC_MARGIN = 1.3
 #: the lens-scale search re-tries the direction this many half degrees either side (slanted
@@ -761,10 +773,12 @@ def _lens_scale(ell: np.ndarray, s: np.ndarray, A: np.ndarray, grid: str):
     (:func:`_harmonic_score`, normalised by its median); their sum picks the
     lens period.  The cut map is robust to content edges that repeat at the
     content period, the edge map to vignetting and noise (which swamp the
-    residuals of the cut map) and to smooth content.  Returns (t per
-    direction, the unit normal of the lens boundaries per direction (the
-    direction of the sharpest comb, within 2 degrees of the dominant
-    lattice's), cut maps per direction, info).
+    residuals of the cut map) and to smooth content.  All directions are
+    turned by one angle (within 2 degrees, the sharpest summed comb): both
+    the lens grid and the dominant lattice are regular.  Periods scoring
+    within ``_RIVAL`` of the best are told apart by :func:`_comb_snr`.
+    Returns (t per direction, the unit normal of the lens boundaries per
+    direction, cut maps per direction, info).
     """
     B = _recip(A)
     ts = np.arange(_SCALE_RANGE[0], _SCALE_RANGE[1] + 1e-9, 0.001)
@@ -780,37 +794,53 @@ def _lens_scale(ell: np.ndarray, s: np.ndarray, A: np.ndarray, grid: str):
         H = _harmonic_score(_profile(F - F.mean(), u, stride=stride), 0.5, d * ts, nh)
         return H / max(float(np.median(H)), 1e-12)
 
-    maps, angles = [], []
-    for j, (v, (u, d)) in enumerate(zip(dirs, geo)):
+    maps, edges, nhs, strides = [], [], [], []
+    for v, (u, d) in zip(dirs, geo):
         E, _ = _cut_map(ell, v, vignetting=False)
-        G = _edge_map(s, u)
         maps.append(E)
-        # the comb is sharp only along the exact direction: the dominant
-        # lattice's may be a few tenths of a degree off on small images, and
-        # up to 2 degrees on slanted scenes (the content repeat varies with depth)
-        nh = int(np.clip(d / 3, 2, 8))
-        stride = max(1, int(round(E.size / _PROFILE_SAMPLES)))
-        best = None
-        coarse = sorted(0.5 * np.arange(-_ANGLE_STEPS, _ANGLE_STEPS + 1.0), key=abs)
-        for step in (0.5, 0.125):
-            centre = 0.0 if best is None else best[0]
-            for da in (coarse if step == 0.5 else centre + step * np.array([-1.0, 1.0])):
-                c, sn = math.cos(math.radians(da)), math.sin(math.radians(da))
-                ur = np.array([c * u[0] - sn * u[1], sn * u[0] + c * u[1]])
-                He, Hg = score(E, ur, d, nh, stride), score(G, ur, d, nh, stride)
-                H = He + Hg
-                # another direction only if its comb is clearly sharper (not noise),
-                # one more than a degree off only if much sharper
-                need = 1.3 if abs(da) > 1.2 else (1.1 if best is not None and best[0] == 0.0 else 1.0)
-                if best is None or H.max() > best[1].max() * need:
-                    best = (da, H, ur, He, Hg)
-        geo[j] = (best[2], d)
-        angles.append(best[0])
-        scores["cut"].append(best[3])
-        scores["edge"].append(best[4])
+        edges.append(_edge_map(s, u))
+        nhs.append(int(np.clip(d / 3, 2, 8)))
+        strides.append(max(1, int(round(E.size / _PROFILE_SAMPLES))))
+
+    def rotated(da):
+        """Every direction turned by ``da`` degrees, and its cut and edge scores."""
+        c, sn = math.cos(math.radians(da)), math.sin(math.radians(da))
+        out = []
+        for (u, d), E, G, nh, stride in zip(geo, maps, edges, nhs, strides):
+            ur = np.array([c * u[0] - sn * u[1], sn * u[0] + c * u[1]])
+            out.append((ur, score(E, ur, d, nh, stride), score(G, ur, d, nh, stride)))
+        return out
+
+    # the comb is sharp only along the exact direction: the dominant lattice's
+    # may be a few tenths of a degree off on small images, and up to 2 degrees
+    # on slanted scenes (the content repeat varies with depth and direction).
+    # The lens grid is regular and so is the dominant lattice (:func:`_regular`):
+    # one turn for all the directions, found on their summed combs
+    best = None
+    coarse = sorted(0.5 * np.arange(-_ANGLE_STEPS, _ANGLE_STEPS + 1.0), key=abs)
+    for step in (0.5, 0.125):
+        centre = 0.0 if best is None else best[0]
+        for da in (coarse if step == 0.5 else centre + step * np.array([-1.0, 1.0])):
+            parts = rotated(da)
+            H = sum(He + Hg for _, He, Hg in parts)
+            # another turn only if its comb is clearly sharper (not noise),
+            # one of more than a degree only if much sharper
+            need = 1.3 if abs(da) > 1.2 else (1.1 if best is not None and best[0] == 0.0 else 1.0)
+            if best is None or H.max() > best[1].max() * need:
+                best = (da, H, parts)
+    angles = [best[0]] * len(dirs)
+    for j, (ur, He, Hg) in enumerate(best[2]):
+        geo[j] = (ur, geo[j][1])
+        scores["cut"].append(He)
+        scores["edge"].append(Hg)
     cut = np.sum(scores["cut"], axis=0)
     total = cut + np.sum(scores["edge"], axis=0)
     i = int(np.argmax(total))
+    rivals = _rival_scales(ts, total)
+    if len(rivals) > 1:
+        # nearly equal combs at unrelated scales: the 2D harmonics decide (:func:`_comb_snr`)
+        snr = [_comb_snr(maps, edges, [(u, d * ts[k]) for u, d in geo]) for k in rivals]
+        i = rivals[int(np.argmax(snr))]
     t = float(ts[i])
     # each direction on its own, within 2 % (anisotropic grids)
     per = []
@@ -824,6 +854,42 @@ def _lens_scale(ell: np.ndarray, s: np.ndarray, A: np.ndarray, grid: str):
             "prominence_cut": float(_prominence(ts, cut)), "evidence": "cut+edge",
             "prominence_total": float(_prominence(ts, total))}
     return per, [u for u, _ in geo], maps, info
+
+
+def _rival_scales(ts: np.ndarray, score: np.ndarray, rel: float = _RIVAL, n: int = 3) -> list:
+    """Indices of up to ``n`` local maxima of ``score`` within ``rel`` of its
+    maximum and more than 3 % apart (the best first)."""
+    peaks = [int(k) for k in peak_local_max(score[:, None], min_distance=1, exclude_border=False)[:, 0]]
+    out = []
+    for k in sorted(peaks, key=lambda k: -score[k]):
+        if score[k] < rel * score.max() or len(out) == n:
+            break
+        if all(abs(ts[k] / ts[j] - 1) > 0.03 for j in out):
+            out.append(k)
+    return out
+
+
+def _comb_snr(cut_maps, edge_maps, geo, fmax: float = 0.42, nmax: int = 8) -> float:
+    """How clearly the lens-locked maps repeat at given periods: mean ``log(1 + SNR)``.
+
+    ``geo`` holds per direction the unit normal ``u`` of the boundaries and
+    the period ``d`` (samples) to test.  Every harmonic ``n u / d`` up to
+    ``fmax`` cycles per sample (at most ``nmax``) of the cut and edge maps
+    is located as a 2D peak (:func:`_dtft_peaks`, free to move a bin and a
+    half: no direction search needed) and its SNR against the background
+    around it read; the mean over all harmonics of both maps and all
+    directions compares periods on the same frequency band, so half a
+    period (half the harmonics) or twice it (half of them noise) scores
+    less than the period itself.
+    """
+    vals = []
+    for E, G, (u, d) in zip(cut_maps, edge_maps, geo):
+        g = np.asarray(u, float) / d
+        ns = [n for n in range(1, nmax + 1) if n / d <= fmax]
+        for F in (E, G):
+            Fw = _mean_free(F)
+            vals += [math.log1p(snr) for _, _, snr in _dtft_peaks(Fw, [n * g for n in ns], iters=6)]
+    return float(np.mean(vals)) if vals else 0.0
 
 
 def _prominence(ts: np.ndarray, score: np.ndarray) -> float:
@@ -947,24 +1013,27 @@ def _robust_mean(est: np.ndarray, wts: np.ndarray):
     return g, math.sqrt((scatter + _SE_FLOOR ** 2) / n_eff), int(keep.sum())
 
 
-def _combine(est, wts):
+def _combine(est, wts, bias=None):
     """Inverse-variance mean over features of their robust means (:func:`_robust_mean`).
 
     A feature whose harmonics disagree (content leaking onto them: the
     log intensity of a textured scene) gets little weight; one whose
     harmonics agree (the cuts, or the vignetting of an almost uniform
-    scene) dominates.  Returns (g, total weight ``sum 1 / se^2``, number of
-    harmonics used) or None without any estimate.
+    scene) dominates.  ``bias`` gives per feature a systematic relative
+    error that the scatter of its harmonics cannot show (it is added in
+    quadrature to the standard error).  Returns (g, total weight ``sum 1 /
+    se^2``, number of harmonics used) or None without any estimate.
     """
-    parts = [_robust_mean(np.array(e), np.array(w)) for e, w in zip(est, wts) if e]
+    bias = bias or [0.0] * len(est)
+    parts = [(_robust_mean(np.array(e), np.array(w)), b) for e, w, b in zip(est, wts, bias) if e]
     if not parts:
         return None
-    iv = np.array([1.0 / se ** 2 for _, se, _ in parts])
-    g = sum(gi * wi for (gi, _, _), wi in zip(parts, iv)) / iv.sum()
-    return g, float(iv.sum()), int(sum(k for _, _, k in parts))
+    iv = np.array([1.0 / (se ** 2 + b ** 2) for (_, se, _), b in parts])
+    g = sum(gi * wi for ((gi, _, _), _), wi in zip(parts, iv)) / iv.sum()
+    return g, float(iv.sum()), int(sum(k for (_, _, k), _ in parts))
 
 
-def _refine_vector(features, g0: np.ndarray, nmax: int):
+def _refine_vector(features, g0: np.ndarray, nmax: int, bias=None):
     """Frequency of the lens lattice along one direction from its harmonics.
 
     ``features`` are mean-free lens-locked images.  Harmonic ``n`` of each
@@ -973,7 +1042,8 @@ def _refine_vector(features, g0: np.ndarray, nmax: int):
     feature a weighted mean of ``g_n / n``, weights ``n^2 SNR``; harmonics
     with an SNR below 4 are not used; the features combined by
     :func:`_combine`), so the start stays within a fraction of a bin of
-    the peak as ``n`` grows.  Returns (g, weight, harmonics used).
+    the peak as ``n`` grows; ``bias`` as in :func:`_combine`.  Returns (g,
+    weight, harmonics used).
     """
     est = [[] for _ in features]
     wts = [[] for _ in features]
@@ -989,7 +1059,7 @@ def _refine_vector(features, g0: np.ndarray, nmax: int):
                 if snr > 4.0 and np.linalg.norm(gn / n - g) < 0.01 * np.linalg.norm(g):
                     est[i].append(gn / n)
                     wts[i].append(n * n * min(snr, 1e4))
-        best = _combine(est, wts) or best
+        best = _combine(est, wts, bias) or best
         if best is not None:
             g = best[0]
     if best is None:
@@ -1041,7 +1111,7 @@ def _refine(s: np.ndarray, A: np.ndarray, grid: str, cuts, b_cut: int, b: int):
             # the cut lines need no taper: the cut map vanishes at the margins it cannot see
             feats = [_mean_free(cut, 0.0), _mean_free(edge), ell0]
             line = (_windowed(cut), _windowed(edge), n, nmax)
-        g, wsum, used = _refine_vector(feats, g0, nmax)
+        g, wsum, used = _refine_vector(feats, g0, nmax, None if cuts is None else (0.0, 0.0, _LOG_BIAS))
         found.append((g, n, max(wsum, 1e-9)))
         lines.append(line)
         info.append({"harmonics": used})
@@ -1148,7 +1218,8 @@ def _offset(lines, ell_w, B: np.ndarray, grid: str, prefer_intensity: bool = Fal
     intensity (vignetting, borders) is brightest at the centres.  One
     feature serves all directions: of the two boundary images the one with
     the clearer symmetry (summed quality), the intensity only where they are
-    missing, or with ``prefer_intensity`` where it is clearer still.  On
+    missing, or with ``prefer_intensity`` where it is clearer still; of
+    the three directions of a hexagonal grid its two clearest.  On
     hexagonal grids this fixes the centre up to a third of the lattice
     (centre or one of two hexagon vertices); the first-shell phases decide
     (the ring of boundaries is weakest, the intensity strongest, at the
@@ -1162,7 +1233,13 @@ def _offset(lines, ell_w, B: np.ndarray, grid: str, prefer_intensity: bool = Fal
             if t is not None and name != "intensity" and grid == "square":
                 t = (t + 0.5) % 1.0
             per[name].append((g, t, q))
-    usable = {k: v for k, v in per.items() if v and all(t is not None for _, t, _ in v)}
+    # two directions fix the centre: per feature its two clearest (any two of the three
+    # hexagonal ones are independent; a square grid needs both of its two)
+    usable = {}
+    for k, v in per.items():
+        v = sorted((x for x in v if x[1] is not None), key=lambda x: -x[2])[:2]
+        if len(v) == 2:
+            usable[k] = v
     if not usable:
         return None, None
     quality = {k: sum(q for _, _, q in v) for k, v in usable.items()}
@@ -1430,15 +1507,16 @@ def calibrate(image, white=None) -> Calibration:
                          "--pitch or --camera")
     if white is not None:
         families = families[:1]
+    families = [f for k, f in enumerate(families) if not k or abs(_grid_angle(f[0], f[1])) <= _ALT_ROTATION]
+    several = len(families) > 1
     tried = []
     for k, (A_dom, grid, _) in enumerate(families):
-        if k and abs(_grid_angle(A_dom, grid)) > _ALT_ROTATION:
-            continue
         try:
-            # other candidates are compared on a central crop (cheap); the winner is redone in full
-            c = _candidate(src if k == 0 else _central(src, A_dom), A_dom, grid, white is None)
+            # several candidates are compared on central crops of as many of their own
+            # micro-images each (comparable evidence, cheap); the winner is redone in full
+            c = _candidate(_central(src, A_dom) if several else src, A_dom, grid, white is None)
         except InputError:
-            if k == 0 and len(families) == 1:
+            if not several:
                 raise
             continue
         c["family"] = k
@@ -1447,9 +1525,10 @@ def calibrate(image, white=None) -> Calibration:
         raise InputError("no micro-lens grid found in the image: none of its periodic structures "
                          "shows lens boundaries; give the geometry with --pitch or --camera")
     cand = _choose(tried) if white is None else tried[0]
-    if cand["family"]:
+    if several:
         k = cand["family"]
-        cand = dict(_candidate(src, families[k][0], families[k][1]), family=k, evidence=cand["evidence"])
+        cand = dict(_candidate(src, families[k][0], families[k][1], white is None), family=k,
+                    evidence=cand["evidence"])
     grid, b, s, As = (cand[k] for k in ("grid", "b", "s", "As"))
     y0, y1, x0, x1 = cand["window"]
     px_d, py_d, rot_d = _camera_params(As * b, grid)
@@ -1508,6 +1587,8 @@ def calibrate(image, white=None) -> Calibration:
     # ---- 7. crop window of complete micro-images
     from holo2d.preprocess import complete_window
     cam = complete_window(cam, (h, w))
+    up, down, left, right = cam.crop
+    diag["micro_images"] = list(cam.complete_range((h - up - down, w - left - right))[2:])
     t4 = time.perf_counter()
     diag["seconds"] = {"lattice": round(t2 - t_start, 3), "candidates": len(tried),
                        "refine": round(t3 - t2, 3), "inversion_crop": round(t4 - t3, 3),
@@ -1522,7 +1603,10 @@ def _confidence(diag, shifts) -> float:
     The geometric mean of: the height of the dominant lattice peak (4 to 8),
     the prominence of the lens period in the cut map (1.0 to 1.3), the
     number of lens harmonics the refinement used in its weakest direction
-    (1 to 6), and the height and agreement of the neighbour-disparity peaks.
+    (1 to 6), and the height and agreement of the neighbour-disparity peaks;
+    times ``sqrt(n / _FEW_CELLS)`` where the complete micro-images are only
+    ``n < _FEW_CELLS`` rows or columns (a single plane seen by 12 x 9 of
+    them gave wrong pitches with all four high).
     """
     c_grid = float(np.clip((diag["dominant"]["peak"] - _PEAK_MIN) / 4.0, 0.05, 1.0))
     scale = diag["lens_scale"]
@@ -1535,7 +1619,8 @@ def _confidence(diag, shifts) -> float:
     c_inv = float(np.clip(np.mean([pk for _, pk in shifts]) / 0.4, 0.05, 1.0))
     if len({bool(sft > 0) for sft, _ in shifts}) > 1:
         c_inv *= 0.3
-    return float((c_grid * c_lens * c_fit * c_inv) ** 0.25)
+    c_few = math.sqrt(min(1.0, min(diag["micro_images"]) / _FEW_CELLS))
+    return float((c_grid * c_lens * c_fit * c_inv) ** 0.25 * c_few)
 
 
 # ===================================================================== command line
