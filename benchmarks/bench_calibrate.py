@@ -13,8 +13,10 @@ Run:  python benchmarks/bench_calibrate.py [--repeat N] [--sweep N] [--seed S]
   at most 2000 px) and the distribution of the errors against the issue's
   limits (pitch 0.02 px, rotation 0.05 deg, offset 0.3 px).
 * ``--dapbe`` (with ``--sweep``): per case also the PSNR against the
-  ground truth (SPEC §4, 200 px high) of DAPBe with the detected camera and
-  with the true one; the issue asks for at most 0.3 dB between them.
+  ground truth (SPEC §4, 200 px high) of DAPBe with the detected camera
+  (its origin moved to its micro-image nearest the true origin, so that
+  both outputs have the same frame) and with the true one; the issue asks
+  for at most 0.3 dB between them.
 """
 from __future__ import annotations
 
@@ -30,7 +32,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from _calibrate_cases import errors, random_cases, render  # noqa: E402
+from _calibrate_cases import dapbe_psnr, errors, on_true_origin, random_cases, render  # noqa: E402
 
 from holo2d.calibrate import calibrate  # noqa: E402
 from holo2d.camera import Camera  # noqa: E402
@@ -78,25 +80,6 @@ def speed(repeat: int) -> None:
           f"inverted {cam.inverted}, confidence {cal.confidence:.2f}; stages {cal.diagnostics['seconds']}")
 
 
-def _uncropped(cam: Camera) -> Camera:
-    """A detected camera expressed on the whole raw (its crop window undone)."""
-    up, _, left, _ = cam.crop
-    return cam.replace(crop=(0, 0, 0, 0), offset_x=cam.offset_x + left, offset_y=cam.offset_y + up)
-
-
-def dapbe_loss(s, cam: Camera, height: int = 200) -> tuple[float, float]:
-    """PSNR (dB) of DAPBe against the ground truth with the true and with the detected camera."""
-    import holo2d
-    from holo2d.metrics import psnr
-
-    gt = s.gt(out_height=height)
-    out = []
-    for c in (s.camera, _uncropped(cam)):
-        img = holo2d.dapbe(holo2d.prepare(s.raw, c), out_height=height)
-        out.append(psnr(img, gt) if img.shape == gt.shape else float("nan"))
-    return out[0], out[1]
-
-
 def sweep(n: int, seed: int, with_dapbe: bool = False) -> None:
     rows, fails = [], []
     for case in random_cases(n, seed=seed):
@@ -113,7 +96,7 @@ def sweep(n: int, seed: int, with_dapbe: bool = False) -> None:
         rows.append((case, e))
         extra = ""
         if with_dapbe:
-            e["psnr_true"], e["psnr_auto"] = dapbe_loss(s, cam)
+            e["psnr_true"], e["psnr_auto"] = dapbe_psnr(s, [s.camera, on_true_origin(cam, s.camera)])
             extra = f" DAPBe {e['psnr_true']:.2f} / {e['psnr_auto']:.2f} dB"
         print(f"{'ok ' if e['ok'] else 'BAD'} {case['id']:48s} {case['scene']:12s} pitch {e['pitch']:.4f} "
               f"rot {e['rotation']:.4f} offset {e['offset']:.3f} grid {e['grid']} inv {e['inverted']} "

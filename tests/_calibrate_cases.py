@@ -75,3 +75,47 @@ def errors(found: Camera, true: Camera) -> dict:
     return {"pitch": max(abs(found.pitch_x - true.pitch_x), abs(found.pitch_y - true.pitch_y)),
             "rotation": abs(found.rotation - true.rotation), "offset": off,
             "grid": found.grid == true.grid, "inverted": found.inverted == true.inverted}
+
+
+def on_true_origin(found: Camera, true: Camera) -> Camera:
+    """The detected grid on the whole raw, its origin at its micro-image nearest the true origin.
+
+    The same lattice can start at any of its micro-images; an extraction's
+    output frame follows the origin (on hexagonal grids an origin one row
+    down shifts the output by half a micro-image), so a comparison with the
+    ground truth of ``true`` needs the same origin.
+    """
+    up, _, left, _ = found.crop
+    cam = found.replace(crop=(0, 0, 0, 0), offset_x=found.offset_x + left, offset_y=found.offset_y + up)
+    x0, y0 = true.centre(0, 0)
+    t = math.radians(cam.rotation)
+    dx, dy = x0 - cam.offset_x, y0 - cam.offset_y
+    u, v = math.cos(t) * dx + math.sin(t) * dy, -math.sin(t) * dx + math.cos(t) * dy
+    l0, k0 = round(v / cam.pitch_y), round(u / cam.pitch_x)
+    best = min(((k, l) for k in range(k0 - 2, k0 + 3) for l in range(l0 - 2, l0 + 3)),
+               key=lambda kl: math.dist(cam.centre(*kl), (x0, y0)))
+    x, y = cam.centre(*best)
+    return cam.replace(offset_x=float(x), offset_y=float(y))
+
+
+def dapbe_psnr(synthetic, cameras, height: int = 200) -> list:
+    """PSNR (dB) against the ground truth of DAPBe with each of ``cameras``.
+
+    The width of an extraction follows the aspect of its X plane (thesis
+    Eq. 21), which a pitch a few thousandths of a pixel off can round to
+    one pixel more or less; such an output is resized to the ground
+    truth's shape (the same frame, a 0.3 % scale) before comparing.
+    """
+    import holo2d
+    from holo2d.metrics import psnr
+    from skimage.transform import resize
+
+    gt = synthetic.gt(out_height=height)
+    out = []
+    for cam in cameras:
+        img = holo2d.dapbe(holo2d.prepare(synthetic.raw, cam), out_height=height)
+        if img.shape != gt.shape:
+            assert abs(img.shape[1] - gt.shape[1]) <= 0.01 * gt.shape[1] + 1, (img.shape, gt.shape)
+            img = resize(img, gt.shape, order=1, anti_aliasing=False, preserve_range=True).astype(img.dtype)
+        out.append(psnr(img, gt))
+    return out

@@ -4,30 +4,22 @@ import pytest
 import holo2d
 from holo2d.calibrate import calibrate
 from holo2d.camera import Camera
-from holo2d.metrics import psnr
 from holo2d.synth import synthesize
 
-
-def _uncropped(cam):
-    """The detected grid expressed on the whole raw (its crop window undone)."""
-    up, down, left, right = cam.crop
-    return cam.replace(crop=(0, 0, 0, 0), offset_x=cam.offset_x + left, offset_y=cam.offset_y + up)
+from _calibrate_cases import dapbe_psnr, on_true_origin
 
 
 @pytest.mark.parametrize("camera", [Camera(pitch_x=36.0, inverted=True),
                                     Camera(pitch_x=35.3, rotation=0.8),
-                                    Camera(pitch_x=40.6, inverted=True, rotation=-1.5)],
-                         ids=["36-inverted", "35.3-rotated", "40.6-inverted-rotated"])
+                                    Camera(pitch_x=40.6, inverted=True, rotation=-1.5),
+                                    Camera(pitch_x=33.7, grid="hex", inverted=True, rotation=0.9)],
+                         ids=["36-inverted", "35.3-rotated", "40.6-inverted-rotated", "33.7-hex-inverted-rotated"])
 def test_dapbe_after_calibration_within_0_3_db(camera):
     s = synthesize("three_planes", camera=camera, micro_images=(20, 15))
     detected = calibrate(s.raw).camera
     assert detected.inverted == camera.inverted and detected.grid == camera.grid
-    h = 200
-    gt = s.gt(out_height=h)
-    true_img = holo2d.dapbe(holo2d.prepare(s.raw, s.camera), out_height=h)
-    auto_img = holo2d.dapbe(holo2d.prepare(s.raw, _uncropped(detected)), out_height=h)
-    assert auto_img.shape == gt.shape
-    assert psnr(auto_img, gt) >= psnr(true_img, gt) - 0.3
+    with_true, with_detected = dapbe_psnr(s, [s.camera, on_true_origin(detected, s.camera)])
+    assert with_detected >= with_true - 0.3, (with_true, with_detected)
 
 
 def test_extract_without_geometry_uses_calibration(tmp_path, cli, capsys):
