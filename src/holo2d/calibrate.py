@@ -137,6 +137,8 @@ _COARSE_RATIO = 1.5
 _LATTICE_PEAKS = 12
 #: other candidate lattices are tried only with a rotation within this (degrees; micro-lens arrays are mounted aligned)
 _ALT_ROTATION = 10.0
+#: boundary features whose symmetry points differ by more than this (periods) disagree (:func:`_offset`)
+_PHASE_AGREE = 0.02
 #: fewer rows or columns of complete micro-images than this lower the confidence
 _FEW_CELLS = 12
 #: lens scales whose comb scores within this of the best are told apart by their 2D harmonics
@@ -1219,7 +1221,10 @@ def _offset(lines, ell_w, B: np.ndarray, grid: str, prefer_intensity: bool = Fal
     feature serves all directions: of the two boundary images the one with
     the clearer symmetry (summed quality), the intensity only where they are
     missing, or with ``prefer_intensity`` where it is clearer still; of
-    the three directions of a hexagonal grid its two clearest.  On
+    the three directions of a hexagonal grid its two clearest.  Where the
+    two boundary features disagree in a direction by more than
+    ``_PHASE_AGREE`` of a period, the one nearer the intensity's reading
+    is taken there.  On
     hexagonal grids this fixes the centre up to a third of the lattice
     (centre or one of two hexagon vertices); the first-shell phases decide
     (the ring of boundaries is weakest, the intensity strongest, at the
@@ -1232,7 +1237,7 @@ def _offset(lines, ell_w, B: np.ndarray, grid: str, prefer_intensity: bool = Fal
             t, q = _symmetry(F, g, nmax) if F is not None else (None, 0.0)
             if t is not None and name != "intensity" and grid == "square":
                 t = (t + 0.5) % 1.0
-            per[name].append((g, t, q))
+            per[name].append((g, t, q, len(per[name])))
     # two directions fix the centre: per feature its two clearest (any two of the three
     # hexagonal ones are independent; a square grid needs both of its two)
     usable = {}
@@ -1242,13 +1247,26 @@ def _offset(lines, ell_w, B: np.ndarray, grid: str, prefer_intensity: bool = Fal
             usable[k] = v
     if not usable:
         return None, None
-    quality = {k: sum(q for _, _, q in v) for k, v in usable.items()}
+    quality = {k: sum(x[2] for x in v) for k, v in usable.items()}
     boundary = [k for k in ("edges", "cuts") if k in usable]
     name = max(boundary, key=quality.get) if boundary else "intensity"
     if name != "intensity" and "intensity" in usable and prefer_intensity:
         name = "intensity" if quality["intensity"] > quality[name] else name
-    eqs = [(g, t) for g, t, _ in usable[name]]
     used = name
+
+    def gap(a, b):
+        return abs((a - b + 0.5) % 1.0 - 0.5)
+
+    eqs = []
+    for g, t, _, j in usable[name]:
+        # where the two boundary features disagree in a direction, the intensity (the
+        # third, independent reading) decides between them
+        other = per["cuts" if name == "edges" else "edges"][j][1] if name != "intensity" else None
+        t_int = per["intensity"][j][1]
+        if (other is not None and t_int is not None and gap(t, other) > _PHASE_AGREE
+                and gap(other, t_int) < gap(t, t_int)):
+            t = other
+        eqs.append((g, t))
     G = np.array([g for g, _ in eqs[:2]])
     c0 = np.linalg.solve(G, np.array([t for _, t in eqs[:2]]))
     if grid == "square":
