@@ -263,6 +263,8 @@ def test_rival_scales_keeps_near_equal_peaks_best_first():
              + 2.0 * np.exp(-((ts - 0.8) / 0.004) ** 2) + 2.95 * np.exp(-((ts - 1.185) / 0.004) ** 2))
     got = [round(float(ts[k]), 2) for k in _rival_scales(ts, score)]
     assert got == [1.17, 1.54]    # 1.185 is within 3 % of the best, 0.8 far below it
+    rising = score + np.clip(ts - 1.6, 0.0, None) * 20.0      # 8.0 at the end of the range
+    assert [round(float(ts[k]), 2) for k in _rival_scales(ts, rising)] == [1.17, 1.54]
 
 
 def test_comb_snr_prefers_the_true_period_to_a_rival_its_half_and_its_double():

@@ -17,9 +17,11 @@ from _calibrate_cases import ci_cases, errors, random_cases, render
 
 
 #: cases of the benchmark sweep (seed, index) that once failed: a slanted hexagonal scene whose
-#: lattice directions disagreed, two lens scales whose profile combs tie, and a hexagonal lens
-#: grid under a fine hexagonal texture that outscored it when scored on more micro-images
-REGRESSIONS = [(2, 17), (4, 18), (1, 18)]
+#: lattice directions disagreed; two lens scales whose profile combs tie; a hexagonal lens grid
+#: under a fine hexagonal texture that outscored it when scored on more micro-images; a fine
+#: texture that outscored the lens grid and then showed no lens harmonics (refused before, now
+#: the next candidate); an offset 1.7 px off where the two boundary features disagreed
+REGRESSIONS = [(2, 17), (4, 18), (1, 18), (5, 15), (5, 18)]
 
 
 def _regression(seed, i):

@@ -56,8 +56,8 @@ def prepare(image, camera: Camera | None = None) -> LightField:
 
 
 #: below this calibration confidence the detected grid is reported as uncertain
-#: (a warning, not an error: ii_ms, detected right, scores 0.67; wrong grids on
-#: images of a few micro-images score 0.38-0.88, see docs/calibration.md)
+#: (a warning, not an error: ii_ms, detected right, scores 0.89; wrong grids on
+#: images of a few micro-images score 0.25-0.75, see docs/calibration.md)
 UNCERTAIN = 0.9
 
 

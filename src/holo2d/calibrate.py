@@ -837,8 +837,8 @@ def _lens_scale(ell: np.ndarray, s: np.ndarray, A: np.ndarray, grid: str):
         scores["edge"].append(Hg)
     cut = np.sum(scores["cut"], axis=0)
     total = cut + np.sum(scores["edge"], axis=0)
-    i = int(np.argmax(total))
     rivals = _rival_scales(ts, total)
+    i = rivals[0] if rivals else int(np.argmax(total))
     if len(rivals) > 1:
         # nearly equal combs at unrelated scales: the 2D harmonics decide (:func:`_comb_snr`)
         snr = [_comb_snr(maps, edges, [(u, d * ts[k]) for u, d in geo]) for k in rivals]
@@ -860,11 +860,18 @@ def _lens_scale(ell: np.ndarray, s: np.ndarray, A: np.ndarray, grid: str):
 
 def _rival_scales(ts: np.ndarray, score: np.ndarray, rel: float = _RIVAL, n: int = 3) -> list:
     """Indices of up to ``n`` local maxima of ``score`` within ``rel`` of its
-    maximum and more than 3 % apart (the best first)."""
-    peaks = [int(k) for k in peak_local_max(score[:, None], min_distance=1, exclude_border=False)[:, 0]]
+    best one and more than 3 % apart (the best first).
+
+    Only maxima inside the range count: a score still rising at an end of
+    the searched periods is no comb of that period (it was a 1.65 times
+    coarser "lens grid" on an upright plane scene).
+    """
+    peaks = [int(k) for k in peak_local_max(score[:, None], min_distance=1, exclude_border=False)[:, 0]
+             if 0 < k < len(score) - 1]
     out = []
+    top = max((score[k] for k in peaks), default=0.0)
     for k in sorted(peaks, key=lambda k: -score[k]):
-        if score[k] < rel * score.max() or len(out) == n:
+        if score[k] < rel * top or len(out) == n:
             break
         if all(abs(ts[k] / ts[j] - 1) > 0.03 for j in out):
             out.append(k)
@@ -1439,15 +1446,23 @@ def _central(src: np.ndarray, A: np.ndarray) -> np.ndarray:
 
 
 def _choose(tried: list) -> dict:
-    """The candidate lattice (:func:`_candidate`) with the best lens evidence.
+    """The candidate lattice (:func:`_candidate`) with the best lens evidence (:func:`_ranked`)."""
+    return _ranked(tried)[0]
 
-    A lattice at a whole multiple (2 or 3) of another's period with the
-    same grid is preferred unless the finer one's evidence is
-    ``_HARMONIC_MARGIN`` times larger: the comb of a lens lattice at period
-    ``p`` also scores at ``p / 2`` (its even harmonics), and a texture
-    finer than the micro-images is no lens grid.
+
+def _ranked(tried: list) -> list:
+    """The candidate lattices (:func:`_candidate`), the most likely lens grid first.
+
+    Best lens evidence first, except that a lattice at a whole multiple
+    ``k`` (2 or 3) of another's period with the same grid is preferred when
+    its evidence is at least ``1 / _HARMONIC_MARGIN`` of the finer one's:
+    the comb of a lens lattice at period ``p`` also scores at ``p / 2`` (its
+    even harmonics), and a texture finer than the micro-images is no lens
+    grid.  The others follow by evidence (:func:`calibrate` falls back on
+    them where the refinement of the first finds no lens harmonics).
     """
-    best = max(tried, key=lambda c: c["evidence"])
+    by_evidence = sorted(tried, key=lambda c: -c["evidence"])
+    best = by_evidence[0]
 
     def period(c):
         return _camera_params(c["A1"] * c["b"], c["grid"])[0]
@@ -1456,8 +1471,38 @@ def _choose(tried: list) -> dict:
         r = period(c) / period(best)
         if (c["grid"] == best["grid"] and any(abs(r - k) < 0.12 * k for k in (2, 3))
                 and c["evidence"] * _HARMONIC_MARGIN >= best["evidence"]):
-            return c
-    return best
+            return [c] + [x for x in by_evidence if x is not c]
+    return by_evidence
+
+
+def _refined(src: np.ndarray, cand: dict, lens: bool = True):
+    """Stage 4 for a candidate (:func:`_candidate`): the refined lens lattice.
+
+    Runs in the candidate's window on at most ``_PIXELS`` pixels
+    (block-averaged above); ``lens`` False for a white image (no cut
+    maps, the candidate's lattice is the lens grid).  Returns (A, B, boundary
+    lines, windowed log intensity, per-direction info, block size, the
+    block-averaged window, its origin (x, y) px).  Raises InputError when
+    some direction shows no lens harmonic.
+    """
+    grid, b, s, As = (cand[k] for k in ("grid", "b", "s", "As"))
+    y0, y1, x0, x1 = cand["window"]
+    A1, cuts = (cand["A1"], cand["cuts"]) if lens else (As, None)
+    Y0, Y1, X0, X1 = y0 * b, y1 * b, x0 * b, x1 * b
+    short1 = min(np.linalg.norm(A1[:, 0]), np.linalg.norm(A1[:, 1])) * b
+    bp = max(1, min(int(math.ceil(math.sqrt((Y1 - Y0) * (X1 - X0) / _PIXELS))), int(short1 / 8)))
+    area = (Y1 - Y0) * (X1 - X0)
+    if area > 4 * _PIXELS and bp < b <= max(1, int(short1 / 8)) and b <= 2 * bp:
+        bp = b     # a huge image: the block-averaged one is nearly as fine, reuse it
+    sp = s[y0:y1, x0:x1] if bp == b else _block_gray(src[Y0:Y1, X0:X1], bp)
+    A2, B2, lines, ell_w, rinfo = _refine(sp, A1 * b / bp, grid, cuts, b, bp)
+    harmonics = [x["harmonics"] for x in rinfo]
+    if min(harmonics) < 1 or sum(harmonics) < 4:
+        px_d = _camera_params(As * b, grid)[0]
+        raise InputError("no micro-lens grid found in the image: the periodic structure it has "
+                         f"(period {px_d:.1f} px) shows no lens boundaries, vignetting or borders; "
+                         "give the geometry with --pitch or --camera")
+    return A2, B2, lines, ell_w, rinfo, bp, sp, (X0, Y0)
 
 
 # ======================================================================= the pipeline
@@ -1542,43 +1587,31 @@ def calibrate(image, white=None) -> Calibration:
     if not tried:
         raise InputError("no micro-lens grid found in the image: none of its periodic structures "
                          "shows lens boundaries; give the geometry with --pitch or --camera")
-    cand = _choose(tried) if white is None else tried[0]
-    if several:
-        k = cand["family"]
-        cand = dict(_candidate(src, families[k][0], families[k][1], white is None), family=k,
-                    evidence=cand["evidence"])
-    grid, b, s, As = (cand[k] for k in ("grid", "b", "s", "As"))
-    y0, y1, x0, x1 = cand["window"]
+    # the best candidate first; where its refinement finds no lens harmonics (a fine
+    # texture that outscored the lens grid), the next
+    order = _ranked(tried) if white is None else tried[:1]
+    for n_try, cand in enumerate(order):
+        if several:
+            k = cand["family"]
+            cand = dict(_candidate(src, families[k][0], families[k][1], white is None), family=k,
+                        evidence=cand["evidence"])
+        try:
+            refined = _refined(src, cand, white is None)
+            break
+        except InputError:
+            if n_try == len(order) - 1:
+                raise
+    grid, b, As = cand["grid"], cand["b"], cand["As"]
     px_d, py_d, rot_d = _camera_params(As * b, grid)
     diag["dominant"].update(grid=grid, pitch_x=round(px_d, 3), pitch_y=round(py_d, 3), rotation=round(rot_d, 3),
                             candidates=[[c["grid"], round(_camera_params(c["As"] * c["b"], c["grid"])[0], 3),
                                          round(c["evidence"], 3)] for c in tried])
-    if white is None:
-        cuts, scale, A1 = cand["cuts"], cand["scale"], cand["A1"]
-    else:
-        scale = {"t": 1.0, "evidence": "white image", "prominence": float("nan")}
-        A1, cuts = As, None
-    diag["lens_scale"] = scale
+    diag["lens_scale"] = cand["scale"] if white is None else {"t": 1.0, "evidence": "white image",
+                                                              "prominence": float("nan")}
     t2 = time.perf_counter()
-
-    # ---- 4. refinement in the same window, on (at most) _PIXELS pixels
-    Y0, Y1, X0, X1 = y0 * b, y1 * b, x0 * b, x1 * b
-    src_r = src[Y0:Y1, X0:X1]
-    short1 = min(np.linalg.norm(A1[:, 0]), np.linalg.norm(A1[:, 1])) * b
-    bp = max(1, min(int(math.ceil(math.sqrt((Y1 - Y0) * (X1 - X0) / _PIXELS))), int(short1 / 8)))
-    area = (Y1 - Y0) * (X1 - X0)
-    if area > 4 * _PIXELS and bp < b <= max(1, int(short1 / 8)) and b <= 2 * bp:
-        bp = b     # a huge image: the block-averaged one is nearly as fine, reuse it
-    sp = s[y0:y1, x0:x1] if bp == b else _block_gray(src_r, bp)
-    A1p = A1 * b / bp
-    A2, B2, lines, ell_w, rinfo = _refine(sp, A1p, grid, cuts, b, bp)
+    A2, B2, lines, ell_w, rinfo, bp, sp, (X0, Y0) = refined
     px_s, py_s, rot = _camera_params(A2, grid)
     diag["refine"] = {"block": bp, "directions": rinfo}
-    harmonics = [x["harmonics"] for x in rinfo]
-    if min(harmonics) < 1 or sum(harmonics) < 4:
-        raise InputError("no micro-lens grid found in the image: the periodic structure it has "
-                         f"(period {px_d:.1f} px) shows no lens boundaries, vignetting or borders; "
-                         "give the geometry with --pitch or --camera")
 
     # ---- 5. offset: boundaries (cut lines) or bright centres (intensity)
     c_s, used = _offset(lines, ell_w, B2, grid, prefer_intensity=white is not None)
