@@ -109,9 +109,16 @@ def sweep(n: int, seed: int, with_dapbe: bool = False) -> None:
     print(f"  grid right {sum(e['grid'] for _, e in rows)}/{len(rows)}, "
           f"inversion right {sum(e['inverted'] for _, e in rows)}/{len(rows)}")
     if with_dapbe:
-        loss = np.array([e["psnr_true"] - e["psnr_auto"] for _, e in rows])
-        print(f"  DAPBe loss (true - detected camera): median {np.nanmedian(loss):+.3f} dB, "
-              f"max {np.nanmax(loss):+.3f} dB, within 0.3 dB {int(np.sum(loss <= 0.3))}/{len(rows)}")
+        runs = [e for _, e in rows if np.isfinite(e["psnr_true"])]
+        loss = np.array([e["psnr_true"] - e["psnr_auto"] for e in runs])
+        print(f"  DAPBe loss (true - detected camera) on the {len(runs)} raws DAPBe can extract "
+              f"({len(rows) - len(runs)} have micro-images too small for its templates): median "
+              f"{np.nanmedian(loss):+.3f} dB, max {np.nanmax(loss):+.3f} dB, within 0.3 dB "
+              f"{int(np.sum(loss <= 0.3))}/{len(runs)}, another frame (wrong grid) {int(np.isnan(loss).sum())}")
+        ok = [e["psnr_true"] - e["psnr_auto"] for e in runs if e["ok"]]
+        if ok:
+            print(f"  ... on the raws within all calibration limits: max {max(ok):+.3f} dB, "
+                  f"within 0.3 dB {sum(x <= 0.3 for x in ok)}/{len(ok)}")
 
 
 def main(argv=None):

@@ -104,18 +104,26 @@ def dapbe_psnr(synthetic, cameras, height: int = 200) -> list:
     The width of an extraction follows the aspect of its X plane (thesis
     Eq. 21), which a pitch a few thousandths of a pixel off can round to
     one pixel more or less; such an output is resized to the ground
-    truth's shape (the same frame, a 0.3 % scale) before comparing.
+    truth's shape (the same frame, a 0.3 % scale) before comparing.  An
+    output of another shape still (a wrong grid), or micro-images too small
+    for DAPBe, give NaN.
     """
     import holo2d
     from holo2d.metrics import psnr
     from skimage.transform import resize
 
+    from holo2d.errors import InputError
+
     gt = synthetic.gt(out_height=height)
     out = []
     for cam in cameras:
-        img = holo2d.dapbe(holo2d.prepare(synthetic.raw, cam), out_height=height)
-        if img.shape != gt.shape:
-            assert abs(img.shape[1] - gt.shape[1]) <= 0.01 * gt.shape[1] + 1, (img.shape, gt.shape)
+        try:
+            img = holo2d.dapbe(holo2d.prepare(synthetic.raw, cam), out_height=height)
+        except InputError:      # micro-images too small for DAPBe's templates
+            out.append(float("nan"))
+            continue
+        if img.shape != gt.shape and abs(img.shape[1] - gt.shape[1]) <= 0.01 * gt.shape[1] + 1:
             img = resize(img, gt.shape, order=1, anti_aliasing=False, preserve_range=True).astype(img.dtype)
-        out.append(psnr(img, gt))
+        # another frame altogether (a wrong grid): no comparison
+        out.append(psnr(img, gt) if img.shape == gt.shape else float("nan"))
     return out

@@ -1596,7 +1596,9 @@ def calibrate(image, white=None) -> Calibration:
             cand = dict(_candidate(src, families[k][0], families[k][1], white is None), family=k,
                         evidence=cand["evidence"])
         try:
+            t_r = time.perf_counter()
             refined = _refined(src, cand, white is None)
+            t_refine = time.perf_counter() - t_r
             break
         except InputError:
             if n_try == len(order) - 1:
@@ -1641,8 +1643,8 @@ def calibrate(image, white=None) -> Calibration:
     up, down, left, right = cam.crop
     diag["micro_images"] = list(cam.complete_range((h - up - down, w - left - right))[2:])
     t4 = time.perf_counter()
-    diag["seconds"] = {"lattice": round(t2 - t_start, 3), "candidates": len(tried),
-                       "refine": round(t3 - t2, 3), "inversion_crop": round(t4 - t3, 3),
+    diag["seconds"] = {"lattice": round(t2 - t_start - t_refine, 3), "candidates": len(tried),
+                       "refine": round(t3 - t2 + t_refine, 3), "inversion_crop": round(t4 - t3, 3),
                        "total": round(t4 - t_start, 3)}
     conf = _confidence(diag, shifts)
     return Calibration(camera=cam, confidence=conf, diagnostics=diag)
