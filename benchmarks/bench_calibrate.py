@@ -108,8 +108,8 @@ def sweep(n: int, seed: int, with_dapbe: bool = False) -> None:
         print(f"  {key}: median {np.median(v):.4f}, 90th percentile {np.percentile(v, 90):.4f}, max {v.max():.4f}")
     print(f"  grid right {sum(e['grid'] for _, e in rows)}/{len(rows)}, "
           f"inversion right {sum(e['inverted'] for _, e in rows)}/{len(rows)}")
-    if with_dapbe:
-        runs = [e for _, e in rows if np.isfinite(e["psnr_true"])]
+    runs = [e for _, e in rows if np.isfinite(e["psnr_true"])] if with_dapbe else []
+    if runs:
         loss = np.array([e["psnr_true"] - e["psnr_auto"] for e in runs])
         print(f"  DAPBe loss (true - detected camera) on the {len(runs)} raws DAPBe can extract "
               f"({len(rows) - len(runs)} have micro-images too small for its templates): median "

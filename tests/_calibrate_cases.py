@@ -88,6 +88,7 @@ def on_true_origin(found: Camera, true: Camera) -> Camera:
     up, _, left, _ = found.crop
     cam = found.replace(crop=(0, 0, 0, 0), offset_x=found.offset_x + left, offset_y=found.offset_y + up)
     x0, y0 = true.centre(0, 0)
+    x0, y0 = x0 + true.crop[2], y0 + true.crop[0]
     t = math.radians(cam.rotation)
     dx, dy = x0 - cam.offset_x, y0 - cam.offset_y
     u, v = math.cos(t) * dx + math.sin(t) * dy, -math.sin(t) * dx + math.cos(t) * dy

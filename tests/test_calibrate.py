@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from holo2d.calibrate import (Calibration, _camera_params, _canonical, _choose, _comb_snr, _combine, _directions,
-                              _edge_map, _lattice, _parallel, _recip, _reduce, _regularise, _rival_scales,
-                              calibrate)
+                              _edge_map, _lattice, _parallel, _ranked, _recip, _reduce, _regularise,
+                              _rival_scales, calibrate)
 from holo2d.camera import Camera
 from holo2d.errors import InputError
 from holo2d.io import read_image, write_image
@@ -279,3 +279,45 @@ def test_comb_snr_prefers_the_true_period_to_a_rival_its_half_and_its_double():
     units = [np.array([1.0, 0.0]), np.array([0.0, 1.0])]
     snr = {d: _comb_snr(maps, maps, [(u, d) for u in units]) for d in (30.0, 39.5, 15.0, 60.0)}
     assert snr[30.0] > max(snr[39.5], snr[15.0], snr[60.0]), snr
+
+
+def test_combine_bias_floor_keeps_a_consistent_but_biased_feature_from_dominating():
+    """A feature whose harmonics agree with each other but not with the truth (the log intensity)."""
+    g = np.array([0.04, 0.0])
+    good = [g * (1 + 1e-4 * k) for k in (-1, 1, -1, 1)]          # scatter 1e-4, unbiased
+    biased = [g * (1.002 + 1e-6 * k) for k in (-1, 1, -1, 1)]   # scatter 1e-6, biased 2e-3
+    w = [1.0, 4.0, 9.0, 16.0]
+    plain = _combine([good, biased], [w, w])[0]
+    floored = _combine([good, biased], [w, w], [0.0, 5e-4])[0]
+    assert abs(plain[0] / g[0] - 1) > 9e-4                          # the biased one dominates
+    assert abs(floored[0] / g[0] - 1) < 0.3 * abs(plain[0] / g[0] - 1)
+
+
+def test_ranked_puts_the_chosen_first_and_the_rest_by_evidence():
+    def cand(p, evidence):
+        return {"A1": _lattice(p, p, 0.0, "square"), "b": 1, "grid": "square", "evidence": evidence}
+    fine, coarse, other = cand(12.0, 5.0), cand(24.1, 4.5), cand(17.0, 4.8)
+    assert _ranked([fine, other, coarse]) == [coarse, fine, other]
+    assert _ranked([other, fine]) == [fine, other]
+
+
+def test_calibrate_falls_back_on_the_next_candidate(monkeypatch):
+    """Where the refinement of the first candidate finds no lens harmonics, the next is tried."""
+    import holo2d.calibrate as cal_mod
+    from holo2d.synth import synthesize
+
+    s = synthesize("three_planes", camera=Camera(pitch_x=31.3), shape=(750, 980))
+    real = cal_mod._refined
+    calls = []
+
+    def first_fails(src, cand, lens=True):
+        calls.append(cand["family"])
+        if len(calls) == 1:
+            raise InputError("no lens harmonics (test)")
+        return real(src, cand, lens)
+
+    fake = [(_lattice(13.7, 13.7, 0.0, "square"), "square", 9.0)]
+    monkeypatch.setattr(cal_mod, "_refined", first_fails)
+    monkeypatch.setattr(cal_mod, "_dominant_lattice", lambda a, f=cal_mod._dominant_lattice: f(a) + fake)
+    cal = cal_mod.calibrate(s.raw)           # without the fallback: InputError
+    assert len(calls) == 2 and calls[0] != calls[1] and cal.diagnostics["tries"] == 2

@@ -6,8 +6,9 @@ grids, upright and inverted micro-images, sensor noise 0-0.02 and micro-lens
 vignetting 0-0.4, about 24 micro-images across the height.  Required: pitch
 error <= 0.02 px, rotation error <= 0.05 degrees, offset error <= 0.3 px
 (modulo the lattice), grid type and inversion right.  A larger sweep is
-``benchmarks/bench_calibrate.py --sweep``; three of its cases that went wrong
-before (not used while tuning the fixes) are tested here as well.
+``benchmarks/bench_calibrate.py --sweep``; five of its cases (up to 2000 px)
+that went wrong before, each the case a fix was made for, are tested here as
+well.
 """
 import pytest
 

@@ -838,6 +838,8 @@ def _lens_scale(ell: np.ndarray, s: np.ndarray, A: np.ndarray, grid: str):
     cut = np.sum(scores["cut"], axis=0)
     total = cut + np.sum(scores["edge"], axis=0)
     rivals = _rival_scales(ts, total)
+    # without any maximum inside the range (a flat or monotonic score) the best end, whose
+    # prominence (about 1) then says how little it is worth
     i = rivals[0] if rivals else int(np.argmax(total))
     if len(rivals) > 1:
         # nearly equal combs at unrelated scales: the 2D harmonics decide (:func:`_comb_snr`)
@@ -850,11 +852,11 @@ def _lens_scale(ell: np.ndarray, s: np.ndarray, A: np.ndarray, grid: str):
     for j in range(len(maps)):
         Hj = scores["cut"][j] + scores["edge"][j]
         per.append(float(ts[near[np.argmax(Hj[near])]]))
-    info = {"t": t, "per_direction": per, "prominence": float(_prominence(ts, total)),
+    info = {"t": t, "per_direction": per, "prominence": float(_prominence(ts, total, i)),
             "angles": [round(float(a), 3) for a in angles],
             "score": float(total[i]) / len(dirs),
-            "prominence_cut": float(_prominence(ts, cut)), "evidence": "cut+edge",
-            "prominence_total": float(_prominence(ts, total))}
+            "prominence_cut": float(_prominence(ts, cut, i)), "evidence": "cut+edge",
+            "prominence_total": float(_prominence(ts, total, i))}
     return per, [u for u, _ in geo], maps, info
 
 
@@ -887,9 +889,10 @@ def _comb_snr(cut_maps, edge_maps, geo, fmax: float = 0.42, nmax: int = 8) -> fl
     is located as a 2D peak (:func:`_dtft_peaks`, free to move a bin and a
     half: no direction search needed) and its SNR against the background
     around it read; the mean over all harmonics of both maps and all
-    directions compares periods on the same frequency band, so half a
-    period (half the harmonics) or twice it (half of them noise) scores
-    less than the period itself.
+    directions compares periods on the same frequency band: twice the
+    period has half its harmonics in noise, and half the period only the
+    even harmonics (which can score as well where those are the strong
+    ones: the rivals it decides between are not harmonics of each other).
     """
     vals = []
     for E, G, (u, d) in zip(cut_maps, edge_maps, geo):
@@ -901,9 +904,9 @@ def _comb_snr(cut_maps, edge_maps, geo, fmax: float = 0.42, nmax: int = 8) -> fl
     return float(np.mean(vals)) if vals else 0.0
 
 
-def _prominence(ts: np.ndarray, score: np.ndarray) -> float:
-    """Best score over the best one more than 3 % away from it."""
-    i = int(np.argmax(score))
+def _prominence(ts: np.ndarray, score: np.ndarray, i: int | None = None) -> float:
+    """Score at ``i`` (default: the best) over the best one more than 3 % away from it."""
+    i = int(np.argmax(score)) if i is None else int(i)
     away = np.abs(ts / ts[i] - 1) > 0.03
     return float(score[i] / max(float(score[away].max()), 1e-12)) if away.any() else 1.0
 
@@ -1437,9 +1440,12 @@ def _grid_angle(A: np.ndarray, grid: str) -> float:
 
 
 def _central(src: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """The central part of ``src`` holding about ``_ALT_CELLS`` cells of lattice ``A`` (px)."""
+    """The central part of ``src`` holding about ``_ALT_CELLS`` cells of lattice ``A`` (px);
+    ``src`` itself when it holds no more."""
     h, w = src.shape[:2]
     f = min(1.0, math.sqrt(_ALT_CELLS * abs(float(np.linalg.det(A))) / (h * w)))
+    if f == 1.0:
+        return src
     ch, cw = max(MIN_SIDE, int(h * f)), max(MIN_SIDE, int(w * f))
     y0, x0 = (h - ch) // 2, (w - cw) // 2
     return src[y0:y0 + ch, x0:x0 + cw]
@@ -1454,8 +1460,8 @@ def _ranked(tried: list) -> list:
     """The candidate lattices (:func:`_candidate`), the most likely lens grid first.
 
     Best lens evidence first, except that a lattice at a whole multiple
-    ``k`` (2 or 3) of another's period with the same grid is preferred when
-    its evidence is at least ``1 / _HARMONIC_MARGIN`` of the finer one's:
+    ``k`` (2 or 3) of the best one's period with the same grid is preferred
+    when its evidence is at least ``1 / _HARMONIC_MARGIN`` of the best's:
     the comb of a lens lattice at period ``p`` also scores at ``p / 2`` (its
     even harmonics), and a texture finer than the micro-images is no lens
     grid.  The others follow by evidence (:func:`calibrate` falls back on
@@ -1483,7 +1489,7 @@ def _refined(src: np.ndarray, cand: dict, lens: bool = True):
     maps, the candidate's lattice is the lens grid).  Returns (A, B, boundary
     lines, windowed log intensity, per-direction info, block size, the
     block-averaged window, its origin (x, y) px).  Raises InputError when
-    some direction shows no lens harmonic.
+    some direction shows no lens harmonic, or all of them fewer than four.
     """
     grid, b, s, As = (cand[k] for k in ("grid", "b", "s", "As"))
     y0, y1, x0, x1 = cand["window"]
@@ -1577,12 +1583,13 @@ def calibrate(image, white=None) -> Calibration:
         try:
             # several candidates are compared on central crops of as many of their own
             # micro-images each (comparable evidence, cheap); the winner is redone in full
-            c = _candidate(_central(src, A_dom) if several else src, A_dom, grid, white is None)
+            part = _central(src, A_dom) if several else src
+            c = _candidate(part, A_dom, grid, white is None)
         except InputError:
             if not several:
                 raise
             continue
-        c["family"] = k
+        c["family"], c["whole"] = k, part is src
         tried.append(c)
     if not tried:
         raise InputError("no micro-lens grid found in the image: none of its periodic structures "
@@ -1590,19 +1597,23 @@ def calibrate(image, white=None) -> Calibration:
     # the best candidate first; where its refinement finds no lens harmonics (a fine
     # texture that outscored the lens grid), the next
     order = _ranked(tried) if white is None else tried[:1]
+    t_refine = 0.0
     for n_try, cand in enumerate(order):
-        if several:
-            k = cand["family"]
-            cand = dict(_candidate(src, families[k][0], families[k][1], white is None), family=k,
-                        evidence=cand["evidence"])
         try:
+            if not cand["whole"]:
+                k = cand["family"]
+                cand = dict(_candidate(src, families[k][0], families[k][1], white is None), family=k,
+                            evidence=cand["evidence"], whole=True)
             t_r = time.perf_counter()
-            refined = _refined(src, cand, white is None)
-            t_refine = time.perf_counter() - t_r
+            try:
+                refined = _refined(src, cand, white is None)
+            finally:
+                t_refine += time.perf_counter() - t_r
             break
         except InputError:
             if n_try == len(order) - 1:
                 raise
+    diag["tries"] = n_try + 1
     grid, b, As = cand["grid"], cand["b"], cand["As"]
     px_d, py_d, rot_d = _camera_params(As * b, grid)
     diag["dominant"].update(grid=grid, pitch_x=round(px_d, 3), pitch_y=round(py_d, 3), rotation=round(rot_d, 3),
