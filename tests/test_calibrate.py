@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from holo2d.calibrate import (Calibration, _camera_params, _canonical, _choose, _comb_snr, _combine, _directions,
+from holo2d.calibrate import (Calibration, _camera_params, _canonical, _comb_snr, _combine, _directions,
                               _edge_map, _lattice, _parallel, _ranked, _recip, _reduce, _regularise,
                               _rival_scales, calibrate)
 from holo2d.camera import Camera
@@ -238,15 +238,15 @@ def test_regularise_merges_equal_pitches_and_keeps_measured_ellipses(grid):
     assert abs(got[0] - 30.0) < 1e-6 and abs(got[1] - 27.0) < 1e-6
 
 
-def test_choose_prefers_the_coarser_of_two_harmonic_lattices():
+def test_ranked_prefers_the_coarser_of_two_harmonic_lattices():
     def cand(p, evidence, grid="square"):
         return {"A1": _lattice(p, p, 0.0, grid), "b": 1, "grid": grid, "evidence": evidence}
     fine, coarse = cand(12.0, 5.0), cand(24.1, 4.5)
-    assert _choose([fine, coarse]) is coarse            # the comb at p also scores at p / 2
+    assert _ranked([fine, coarse])[0] is coarse            # the comb at p also scores at p / 2
     strong = cand(12.0, 7.0)
-    assert _choose([strong, coarse]) is strong          # unless the finer one is much stronger
+    assert _ranked([strong, coarse])[0] is strong          # unless the finer one is much stronger
     other = cand(17.0, 4.9)
-    assert _choose([other, cand(24.0, 4.0)])["evidence"] == 4.9   # 24 / 17 is no harmonic
+    assert _ranked([other, cand(24.0, 4.0)])[0]["evidence"] == 4.9   # 24 / 17 is no harmonic
 
 
 def test_edge_map_sees_steps_across_its_direction_only():

@@ -49,7 +49,7 @@ Method
    harmonics (:func:`_comb_snr`).  Of several candidate lattices, each
    scored on as many of its own micro-images, the one with the strongest
    comb wins (a coarser one at a whole multiple of the period unless clearly
-   weaker, :func:`_choose`).
+   weaker, :func:`_ranked`).
 4. **Refinement.**  Each harmonic of the lens lattice along each direction
    is located as the peak of the 2D Fourier transform of three lens-locked
    features (the gradient inside the cut strips, the edge map, the log
@@ -143,7 +143,7 @@ _PHASE_AGREE = 0.02
 _FEW_CELLS = 12
 #: lens scales whose comb scores within this of the best are told apart by their 2D harmonics
 _RIVAL = 0.9
-#: evidence ratio a finer candidate lattice needs over one at a multiple of its period (:func:`_choose`)
+#: evidence ratio a finer candidate lattice needs over one at a multiple of its period (:func:`_ranked`)
 _HARMONIC_MARGIN = 1.3
 #: the lens-scale search re-tries the direction this many half degrees either side (slanted
 #: scenes repeat along directions up to 2 degrees off the lens grid's)
@@ -1449,11 +1449,6 @@ def _central(src: np.ndarray, A: np.ndarray) -> np.ndarray:
     ch, cw = max(MIN_SIDE, int(h * f)), max(MIN_SIDE, int(w * f))
     y0, x0 = (h - ch) // 2, (w - cw) // 2
     return src[y0:y0 + ch, x0:x0 + cw]
-
-
-def _choose(tried: list) -> dict:
-    """The candidate lattice (:func:`_candidate`) with the best lens evidence (:func:`_ranked`)."""
-    return _ranked(tried)[0]
 
 
 def _ranked(tried: list) -> list:
