@@ -134,3 +134,28 @@ def test_complete_window_crops_to_whole_micro_images():
     assert pre.shape == (40, 50)
     assert auto.offset_x == 5 and auto.offset_y == 5
     assert auto.is_aligned()
+
+
+def test_aperture_model_round_trips_and_gains(tmp_path):
+    from holo2d.camera import Camera
+    cam = Camera(pitch_x=32, grid="hex", aperture_radius=14.5, vignetting=(1.0, 0.9, 0.6))
+    path = tmp_path / "cam.toml"
+    cam.save(path)
+    back = Camera.load(path)
+    assert back == cam
+    g = back.aperture_gain(np.array([0.0, 7.25, 14.5, 14.6]), 0.0)
+    np.testing.assert_allclose(g, [1.0, 0.9, 0.6, 0.0])
+    # no model: every sample counts, and the TOML carries no aperture keys
+    plain = Camera(pitch_x=32)
+    assert "aperture_radius" not in plain.to_dict()
+    assert plain.aperture_gain(40.0, 40.0) == 1.0
+
+
+@pytest.mark.parametrize("bad", [dict(aperture_radius=0), dict(aperture_radius=float("nan")),
+                                 dict(aperture_radius=5, vignetting=(1.0,)),
+                                 dict(aperture_radius=5, vignetting=(1.0, -0.2))])
+def test_aperture_model_refuses_impossible_values(bad):
+    from holo2d.camera import Camera
+    from holo2d.errors import InputError
+    with pytest.raises(InputError):
+        Camera(pitch_x=20, **bad)

@@ -81,6 +81,16 @@ class Camera:
         ``(up, down, left, right)`` samples removed first (thesis Eq. 7).
     rotate180 : bool
         Rotate the whole cropped image by 180° (thesis Eq. 8).
+    aperture_radius : float, optional
+        Radius in pixels of the lit disc of each micro-image (circular
+        micro-lens apertures with dark gaps between them).  ``None`` (the
+        default, and what a TOML file without the key means): no aperture
+        model, the whole pitch cell is image.
+    vignetting : tuple of float
+        Relative gain of the micro-lens across its aperture, sampled at
+        ``rho = r / aperture_radius = i / (n - 1)``, ``i = 0 .. n - 1``
+        (linear in between; ``()`` = flat).  Only meaningful with
+        ``aperture_radius``.  See :meth:`aperture_gain`.
 
     Examples
     --------
@@ -98,6 +108,8 @@ class Camera:
     inverted: bool = False
     crop: tuple = (0, 0, 0, 0)
     rotate180: bool = False
+    aperture_radius: float | None = None
+    vignetting: tuple = ()
 
     def __post_init__(self):
         set_ = object.__setattr__
@@ -129,6 +141,16 @@ class Camera:
         set_(self, "crop", crop)
         set_(self, "inverted", bool(self.inverted))
         set_(self, "rotate180", bool(self.rotate180))
+        if self.aperture_radius is not None:
+            set_(self, "aperture_radius", _finite_positive("aperture_radius", self.aperture_radius))
+        try:
+            vig = tuple(float(v) for v in self.vignetting)
+        except (TypeError, ValueError):
+            raise InputError(f"vignetting must be a list of gains, got {self.vignetting!r}") from None
+        if vig and (len(vig) < 2 or not all(math.isfinite(v) and 0 < v <= 1.5 for v in vig)):
+            raise InputError("vignetting must list at least 2 finite gains in (0, 1.5] from the "
+                             f"aperture centre to its rim, got {list(vig)}")
+        set_(self, "vignetting", vig)
 
     # ----------------------------------------------------------------- geometry
     @property
@@ -170,6 +192,31 @@ class Camera:
         """
         px, py = float(pov[0]), float(pov[1])
         return (-px, -py) if self.inverted else (px, py)
+
+    def aperture_gain(self, du, dv) -> np.ndarray:
+        """Relative gain of the micro-lens at sensor offsets ``(du, dv)`` from its centre.
+
+        The lens-aperture model (docs/conventions.md): 0 outside the disc of
+        :attr:`aperture_radius`, inside it the :attr:`vignetting` profile
+        (linear in ``rho = r / radius``), 1 everywhere without a model.
+        ``du`` and ``dv`` broadcast.
+
+        Examples
+        --------
+        >>> cam = Camera(pitch_x=10, aperture_radius=4, vignetting=(1.0, 0.5))
+        >>> cam.aperture_gain(np.array([0.0, 2.0, 4.5]), 0.0).tolist()
+        [1.0, 0.75, 0.0]
+        """
+        du, dv = np.broadcast_arrays(np.asarray(du, np.float64), np.asarray(dv, np.float64))
+        if self.aperture_radius is None:
+            return np.ones(du.shape)
+        rho = np.hypot(du, dv) / self.aperture_radius
+        if self.vignetting:
+            prof = np.asarray(self.vignetting)
+            gain = np.interp(rho, np.linspace(0.0, 1.0, prof.size), prof)
+        else:
+            gain = np.ones(du.shape)
+        return np.where(rho <= 1.0, gain, 0.0)
 
     def replace(self, **changes) -> "Camera":
         """A copy with some fields changed (the camera itself is immutable)."""
@@ -274,11 +321,17 @@ class Camera:
     # ---------------------------------------------------------------- TOML I/O
     def to_dict(self) -> dict:
         """The SPEC §2 keys, as saved in a camera TOML file."""
-        return {"pitch_x": self.pitch_x, "pitch_y": self.pitch_y,
-                "offset_x": self.offset_x, "offset_y": self.offset_y,
-                "rotation": self.rotation, "grid": self.grid,
-                "inverted": self.inverted, "crop": list(self.crop),
-                "rotate180": self.rotate180}
+        d = {"pitch_x": self.pitch_x, "pitch_y": self.pitch_y,
+             "offset_x": self.offset_x, "offset_y": self.offset_y,
+             "rotation": self.rotation, "grid": self.grid,
+             "inverted": self.inverted, "crop": list(self.crop),
+             "rotate180": self.rotate180}
+        # the optional lens-aperture keys (SPEC §2): absent = no aperture model
+        if self.aperture_radius is not None:
+            d["aperture_radius"] = self.aperture_radius
+            if self.vignetting:
+                d["vignetting"] = list(self.vignetting)
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "Camera":

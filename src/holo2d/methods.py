@@ -15,7 +15,11 @@ from typing import Callable
 
 from holo2d.errors import InputError
 
-__all__ = ["Method", "register", "get", "names", "REGISTRY"]
+__all__ = ["Method", "register", "get", "names", "REGISTRY", "DEFAULT"]
+
+#: the method `holo2d extract`, :func:`holo2d.extract`, video and the study use when none
+#: is named (SPEC §5: the all-in-focus method that improves on the thesis's DAPBe)
+DEFAULT = "dapbe"
 
 
 @dataclass(frozen=True)
