@@ -5,9 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from holo2d.calibrate import (Calibration, _camera_params, _canonical, _comb_snr, _combine, _directions,
-                              _edge_map, _lattice, _parallel, _ranked, _recip, _reduce, _regularise,
-                              _rival_scales, calibrate)
+from holo2d.calibrate import Calibration, calibrate
+from holo2d.calibrate.candidates import _comb_snr, _edge_map, _ranked, _rival_scales
+from holo2d.calibrate.lattice import (_camera_params, _canonical, _directions, _lattice, _parallel, _recip,
+                                      _reduce)
+from holo2d.calibrate.refine import _combine, _regularise
 from holo2d.camera import Camera
 from holo2d.errors import InputError
 from holo2d.io import read_image, write_image
@@ -303,7 +305,7 @@ def test_ranked_puts_the_chosen_first_and_the_rest_by_evidence():
 
 def test_calibrate_falls_back_on_the_next_candidate(monkeypatch):
     """Where the refinement of the first candidate finds no lens harmonics, the next is tried."""
-    import holo2d.calibrate as cal_mod
+    import holo2d.calibrate.pipeline as cal_mod
     from holo2d.synth import synthesize
 
     s = synthesize("three_planes", camera=Camera(pitch_x=31.3), shape=(750, 980))

@@ -1,0 +1,62 @@
+"""Tuning constants of the calibration stages (one place, with what each is for).
+"""
+from __future__ import annotations
+
+
+#: smallest micro-image pitch looked for (px)
+MIN_PITCH = 5.0
+#: smallest image side (px)
+MIN_SIDE = 48
+#: samples per micro-image of the block-averaged image of the coarse stages
+_SAMPLES = 14.0
+#: pixel budget of the refinement stage (larger images are block-averaged)
+_PIXELS = 3.0e6
+#: micro-images in the window of the cut map (the whole image when it has fewer)
+_CUT_CELLS = 2500
+#: micro-images of the central crop on which other candidate lattices are compared
+_ALT_CELLS = 800
+#: fraction of each side tapered by the window of the refinement (:func:`_mean_free`)
+_TAPER = 0.15
+#: lags of the cut map, in units of the dominant period
+_LAG_RANGE = (0.6, 1.5)
+#: lens pitch / dominant period scanned by the lens-scale search
+_SCALE_RANGE = (0.62, 1.65)
+#: whitened log power a lattice peak needs to count as micro-lens structure
+_PEAK_MIN = 4.0
+#: cut energy (:func:`_cut_energy`) below which a periodic image is a texture, not micro-images
+_CUT_ENERGY_MIN = 0.015
+#: floor of the relative scatter of the harmonic estimates of one feature (:func:`_robust_mean`)
+_SE_FLOOR = 3e-4
+#: systematic relative error of the lens frequency read on the log intensity of a raw with
+#: content (median 9e-4 on 60 sweep raws, against 5e-5 to 8e-5 for the cut lines and the edge
+#: map, whose harmonics scatter as much but agree on the truth): it counts where the boundary
+#: features are poor (smooth scenes), not where they are good
+_LOG_BIAS = 5e-4
+#: relative pitch difference between directions always taken as measurement noise (:func:`_regularise`)
+_ANISO_MIN = 5e-4
+#: candidate lattices scoring this fraction of the best are tried as well (:func:`_dominant_lattice`)
+_FAMILY = 0.85
+#: ... and for those of the other grid type at least _COARSE_RATIO times coarser than the strongest
+_FAMILY_COARSE = 0.6
+_COARSE_RATIO = 1.5
+#: strongest spectral peaks through which candidate lattices are built
+_LATTICE_PEAKS = 12
+#: other candidate lattices are tried only with a rotation within this (degrees; micro-lens arrays are mounted aligned)
+_ALT_ROTATION = 10.0
+#: boundary features whose symmetry points differ by more than this (periods) disagree (:func:`_offset`)
+_PHASE_AGREE = 0.02
+#: fewer rows or columns of complete micro-images than this lower the confidence
+_FEW_CELLS = 12
+#: lens scales whose comb scores within this of the best are told apart by their 2D harmonics
+_RIVAL = 0.9
+#: evidence ratio a finer candidate lattice needs over one at a multiple of its period (:func:`_ranked`)
+_HARMONIC_MARGIN = 1.3
+#: the lens-scale search re-tries the direction this many half degrees either side (slanted
+#: scenes repeat along directions up to 2 degrees off the lens grid's)
+_ANGLE_STEPS = 4
+#: a comb direction this far (degrees) from the dominant lattice's replaces it (:func:`_candidate`)
+_ANGLE_OFF = 0.75
+#: samples of a map read by each profile of the lens-scale search (every so many rows above)
+_PROFILE_SAMPLES = 2.5e5
+#: offset of the log intensity, relative to the mean
+_LOG_EPS = 0.05
