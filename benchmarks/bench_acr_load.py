@@ -101,7 +101,7 @@ async def _subject(conn, path, seconds_left, rng, stats, think):
             return
         await asyncio.sleep(trial["view_s"] + rng.uniform(*think))
         vote = rng.randint(1, 5)
-        body = dict(trial=trial["trial"], image=trial["image"], vote=vote)
+        body = dict(trial=trial["trial"], image=trial["image"], show=trial["show"], vote=vote)
         t0 = time.perf_counter()
         status, payload = await conn.request("POST", path + "/vote", body)
         vote_ms.append((time.perf_counter() - t0) * 1000)
@@ -143,7 +143,8 @@ async def _load(url, paths, seconds, seed, think):
 
 def run(subjects=50, seconds=60.0, images=200, seed=1, view_s=0.2, think=(0.1, 0.5)) -> dict:
     """Run the load check; returns the figures and the checks (``ok``)."""
-    from holo2d.acr.testing import Operator, ServerProcess, make_images
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from _acr_helpers import Operator, ServerProcess, make_images
 
     with tempfile.TemporaryDirectory(prefix="holo2d-acr-load-") as tmp:
         tmp = Path(tmp)

@@ -3,123 +3,19 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 import random
-import re
 import socket
 import time
-import warnings
 
 import pytest
-
-pytest.importorskip("fastapi")
-pytest.importorskip("httpx")
-
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore")  # starlette's note about httpx vs. httpx2
-    from fastapi.testclient import TestClient
-
-from PIL import Image
 from sqlalchemy import select
 
+from _acr_client import (AUTH, VIEW_S, cast_vote, create, env, next_trial, play,  # noqa: F401
+                         png, post_settings, register, settings, snapshot)
+from _acr_helpers import make_images
 from holo2d.acr import core
-from holo2d.acr.app import create_app
 from holo2d.acr.db import Subject, Trial
-from holo2d.acr.testing import make_images
 from holo2d.cli import main as cli_main
-
-PASSWORD = "correct horse"
-AUTH = ("operator", PASSWORD)
-VIEW_S = 0.05
-
-
-def _settings(**extra):
-    data = dict(name="pilot", view_s=VIEW_S, vote_s=2, n_subjects=4, label5="Excellent",
-                label4="Good", label3="Fair", label2="Poor", label1="Bad", snellen_lines=11,
-                snellen_pass=8, ishihara_plates=17, ishihara_pass=17)
-    data.update(extra)
-    return data
-
-
-# HOLO2D_ACR_TEST_PG=postgresql+psycopg://user:pw@host/db runs these tests on PostgreSQL too
-# (the tables in that database are dropped first)
-DATABASES = ["sqlite"] + (["postgresql"] if os.environ.get("HOLO2D_ACR_TEST_PG") else [])
-
-
-@pytest.fixture(params=DATABASES)
-def env(tmp_path, request):
-    images = tmp_path / "images"
-    make_images(images, 2, 4)
-    db_url = None
-    if request.param == "postgresql":
-        from holo2d.acr.db import Base, make_engine
-
-        db_url = os.environ["HOLO2D_ACR_TEST_PG"]
-        engine = make_engine(db_url)
-        Base.metadata.drop_all(engine)
-        engine.dispose()
-    app = create_app(db_url, password=PASSWORD, data_dir=tmp_path / "data")
-    db_url = db_url or f"sqlite:///{tmp_path / 'data' / 'acr.sqlite3'}"
-    client = TestClient(app)
-    page = client.get("/op/", auth=AUTH)
-    csrf = re.search(r'name="csrf" value="([^"]+)"', page.text).group(1)
-    yield dict(app=app, client=client, csrf=csrf, images=images, tmp=tmp_path, db=db_url)
-    client.close()
-    app.state.fast_engine.dispose()
-    app.state.engine.dispose()
-
-
-def _create(env, **extra):
-    r = env["client"].post("/op/studies", auth=AUTH, follow_redirects=False,
-                           data=dict(_settings(**extra), csrf=env["csrf"],
-                                     folder=str(env["images"])))
-    assert r.status_code == 303, r.text
-    return int(r.headers["location"].rsplit("/", 1)[1])
-
-
-def _register(env, study_id, code, **screening):
-    data = dict(csrf=env["csrf"], code=code, snellen_both=9, ishihara_read=17)
-    data.update(screening)
-    r = env["client"].post(f"/op/studies/{study_id}/subjects", auth=AUTH, data=data,
-                           follow_redirects=False)
-    assert r.status_code == 303, r.text
-    with env["app"].state.sessionmaker() as session:
-        subject = session.scalar(select(Subject).where(Subject.code == code,
-                                                       Subject.study_id == study_id))
-        return subject.token
-
-
-def _next(env, token):
-    r = env["client"].get(f"/s/{token}/next")
-    assert r.status_code == 200, r.text
-    return r.json()
-
-
-def _vote(env, token, trial, vote, wait=True):
-    if wait:
-        time.sleep(VIEW_S)
-    return env["client"].post(f"/s/{token}/vote",
-                              json=dict(trial=trial["trial"], image=trial["image"], vote=vote))
-
-
-def _snapshot(env):
-    with env["app"].state.sessionmaker() as session:
-        return [(t.id, t.status, t.vote, t.shows, t.shown_at, t.answered_at)
-                for t in session.scalars(select(Trial).order_by(Trial.id))]
-
-
-def _play(env, token, votes):
-    """Vote ``votes`` (1-5 or None) in order; returns {image id: vote} of the test phase."""
-    cast = {}
-    for v in votes:
-        trial = _next(env, token)
-        assert not trial["done"]
-        r = _vote(env, token, trial, v)
-        assert r.status_code == 200, r.text
-        if trial["phase"] == "test":
-            cast[trial["image"]] = v
-    return cast
-
 
 # ------------------------------------------------------------------ operator, security
 
@@ -130,7 +26,7 @@ OPERATOR_GETS = ["/op/", "/op/studies/{id}", "/op/studies/{id}/progress",
 
 @pytest.mark.parametrize("auth", [None, ("operator", "wrong"), ("operator", "")])
 def test_operator_pages_refuse_without_the_password(env, auth):
-    study_id = _create(env)
+    study_id = create(env)
     client = env["client"]
     for path in OPERATOR_GETS:
         r = client.get(path.format(id=study_id), auth=auth)
@@ -139,7 +35,7 @@ def test_operator_pages_refuse_without_the_password(env, auth):
     for path in ("/op/studies", "/op/studies/upload", f"/op/studies/{study_id}/subjects",
                  f"/op/studies/{study_id}/settings",
                  f"/op/studies/{study_id}/subjects/1/screening"):
-        r = client.post(path, auth=auth, data=dict(_settings(name="x"), csrf=env["csrf"],
+        r = client.post(path, auth=auth, data=dict(settings(name="x"), csrf=env["csrf"],
                                                    folder=str(env["images"]), code="S9",
                                                    snellen_both=9, ishihara_read=17))
         assert r.status_code == 401, path
@@ -150,17 +46,17 @@ def test_operator_pages_refuse_without_the_password(env, auth):
 
 def test_operator_forms_need_the_form_token(env):
     r = env["client"].post("/op/studies", auth=AUTH,
-                           data=dict(_settings(), folder=str(env["images"])))
+                           data=dict(settings(), folder=str(env["images"])))
     assert r.status_code == 403
     r = env["client"].post("/op/studies", auth=AUTH,
-                           data=dict(_settings(), csrf="0" * 64, folder=str(env["images"])))
+                           data=dict(settings(), csrf="0" * 64, folder=str(env["images"])))
     assert r.status_code == 403
     assert "pilot" not in env["client"].get("/op/", auth=AUTH).text
 
 
 def test_security_headers(env):
-    study_id = _create(env)
-    token = _register(env, study_id, "S1")
+    study_id = create(env)
+    token = register(env, study_id, "S1")
     for path in ("/op/", f"/s/{token}", f"/s/{token}/next"):
         r = env["client"].get(path, auth=AUTH if path == "/op/" else None)
         assert "script-src 'self'" in r.headers["content-security-policy"]
@@ -170,14 +66,14 @@ def test_security_headers(env):
 
 
 def test_create_study_from_a_folder_and_its_pages(env):
-    study_id = _create(env)
+    study_id = create(env)
     page = env["client"].get(f"/op/studies/{study_id}", auth=AUTH).text
     assert "2 training images, 4 test images" in page and "0.05 s view, 2 s vote" in page
     for name in ("train_00.png", "test_03.png"):
         assert name in page
     # the same name again is refused
     r = env["client"].post("/op/studies", auth=AUTH, data=dict(
-        _settings(), csrf=env["csrf"], folder=str(env["images"])))
+        settings(), csrf=env["csrf"], folder=str(env["images"])))
     assert r.status_code == 400 and "exists" in r.text
 
 
@@ -188,7 +84,7 @@ def test_create_study_from_a_folder_and_its_pages(env):
 ])
 def test_bad_settings_are_refused(env, change, message):
     r = env["client"].post("/op/studies", auth=AUTH, data=dict(
-        _settings(**change), csrf=env["csrf"], folder=str(env["images"])))
+        settings(**change), csrf=env["csrf"], folder=str(env["images"])))
     assert r.status_code == 400
     assert message in r.text
     assert not list((env["tmp"] / "data").glob("studies/*"))
@@ -199,39 +95,34 @@ def test_folder_errors(env, tmp_path):
     for folder, message in ((tmp_path / "missing", "is not a folder"),
                             (tmp_path / "empty", "has no test/ subfolder")):
         r = env["client"].post("/op/studies", auth=AUTH, data=dict(
-            _settings(), csrf=env["csrf"], folder=str(folder)))
+            settings(), csrf=env["csrf"], folder=str(folder)))
         assert r.status_code == 400 and message in r.text
     (env["images"] / "test" / "notes.txt").write_text("not an image")
     r = env["client"].post("/op/studies", auth=AUTH, data=dict(
-        _settings(), csrf=env["csrf"], folder=str(env["images"])))
+        settings(), csrf=env["csrf"], folder=str(env["images"])))
     assert r.status_code == 400 and "notes.txt" in r.text
-
-
-def _png(colour=(10, 20, 30), fmt="PNG"):
-    buf = io.BytesIO()
-    Image.new("RGB", (32, 24), colour).save(buf, fmt)
-    return buf.getvalue()
 
 
 def test_upload_study_accepts_images_only(env):
     client = env["client"]
 
     def upload(files, name="up"):
-        return client.post("/op/studies/upload", auth=AUTH, follow_redirects=False,
-                           data=dict(_settings(name=name), csrf=env["csrf"]), files=files)
+        return client.post(f"/op/studies/upload?csrf={env['csrf']}", auth=AUTH,
+                           follow_redirects=False, data=dict(settings(name=name)),
+                           files=files)
 
-    good = [("training", ("a.png", _png(), "image/png")),
-            ("test", ("b.jpg", _png((200, 0, 0), "JPEG"), "image/jpeg")),
-            ("test", ("c.png", _png((0, 200, 0)), "image/png"))]
+    good = [("training", ("a.png", png(), "image/png")),
+            ("test", ("b.jpg", png((200, 0, 0), "JPEG"), "image/jpeg")),
+            ("test", ("c.png", png((0, 200, 0)), "image/png"))]
     bad_cases = [
         ([("test", ("evil.png", b"<script>alert(1)</script>", "image/png"))], "evil.png"),
-        ([("test", ("cut.png", _png()[:60], "image/png"))], "cut.png"),
-        ([("test", ("scan.tif", _png(fmt="TIFF"), "image/tiff"))], "TIFF"),
-        ([("test", ("../../escape.png", _png(), "image/png"))], "path separator"),
-        ([("test", (".hidden.png", _png(), "image/png"))], "hidden"),
-        ([("test", ("twice.png", _png(), "image/png")),
-          ("test", ("twice.png", _png(), "image/png"))], "appears twice"),
-        ([("training", ("a.png", _png(), "image/png"))], "at least one test image"),
+        ([("test", ("cut.png", png()[:60], "image/png"))], "cut.png"),
+        ([("test", ("scan.tif", png(fmt="TIFF"), "image/tiff"))], "TIFF"),
+        ([("test", ("../../escape.png", png(), "image/png"))], "path separator"),
+        ([("test", (".hidden.png", png(), "image/png"))], "hidden"),
+        ([("test", ("twice.png", png(), "image/png")),
+          ("test", ("twice.png", png(), "image/png"))], "appears twice"),
+        ([("training", ("a.png", png(), "image/png"))], "at least one test image"),
     ]
     for files, message in bad_cases:
         r = upload(files)
@@ -249,12 +140,10 @@ def test_upload_study_accepts_images_only(env):
 
 
 def test_settings_change_locked_once_subjects_register(env):
-    study_id = _create(env)
-    post = lambda **kw: env["client"].post(f"/op/studies/{study_id}/settings", auth=AUTH,
-                                           data=dict(_settings(**kw), csrf=env["csrf"]),
-                                           follow_redirects=False)
+    study_id = create(env)
+    post = lambda **kw: post_settings(env, study_id, **kw)
     assert post(vote_s="3").status_code == 303
-    _register(env, study_id, "S1")
+    register(env, study_id, "S1")
     r = post(vote_s="4")
     assert r.status_code == 400 and "only the number of subjects" in r.text
     assert post(vote_s="3", n_subjects="10").status_code == 303
@@ -264,10 +153,10 @@ def test_settings_change_locked_once_subjects_register(env):
 # ------------------------------------------------------------------ subjects, screening
 
 def test_registration_screening_and_recorded_seeded_order(env):
-    study_id = _create(env, n_subjects=3)
-    tokens = [_register(env, study_id, "S1"),
-              _register(env, study_id, "S2", snellen_left=7, snellen_right=9),
-              _register(env, study_id, "S3", ishihara_read=16)]
+    study_id = create(env, n_subjects=3)
+    tokens = [register(env, study_id, "S1"),
+              register(env, study_id, "S2", snellen_left=7, snellen_right=9),
+              register(env, study_id, "S3", ishihara_read=16)]
     with env["app"].state.sessionmaker() as session:
         study = session.get(core.Study, study_id)
         subjects = {s.code: s for s in study.subjects}
@@ -288,8 +177,7 @@ def test_registration_screening_and_recorded_seeded_order(env):
     r = client.post(f"/op/studies/{study_id}/subjects", auth=AUTH,
                     data=dict(csrf=env["csrf"], code="S4", snellen_both=9, ishihara_read=17))
     assert r.status_code == 400 and "has its 3 subjects" in r.text
-    assert client.post(f"/op/studies/{study_id}/settings", auth=AUTH, follow_redirects=False,
-                       data=dict(_settings(n_subjects=5), csrf=env["csrf"])).status_code == 303
+    assert post_settings(env, study_id, n_subjects=5).status_code == 303
     for data, message in ((dict(code="S1"), "already registered"),
                           (dict(code="Jane Doe"), "must be 1-40 letters"),
                           (dict(code="S5", snellen_both=""), "Snellen, both eyes"),
@@ -301,36 +189,38 @@ def test_registration_screening_and_recorded_seeded_order(env):
 
 
 def test_subject_page_shows_no_scores_and_unknown_tokens_404(env):
-    study_id = _create(env)
-    token = _register(env, study_id, "S1")
-    other = _register(env, study_id, "S2")
-    _play(env, other, [5, 4, 5, 1, 2, 3])
+    study_id = create(env)
+    token = register(env, study_id, "S1")
+    other = register(env, study_id, "S2")
+    play(env, other, [5, 4, 5, 1, 2, 3])
     page = env["client"].get(f"/s/{token}").text
     assert "Excellent" in page and "S2" not in page and "mos" not in page.lower()
     assert "test_0" not in page  # image names are not shown to subjects
-    trial = _next(env, token)
-    assert set(trial) == {"done", "trial", "image", "phase", "index", "count", "image_url",
-                          "view_s", "vote_s"}
+    trial = next_trial(env, token)
+    assert set(trial) == {"done", "trial", "image", "show", "phase", "index", "count",
+                          "image_url", "view_s", "vote_s"}
     for path in ("/s/" + "x" * 43, "/s/" + "x" * 43 + "/next", "/s/short/next"):
         assert env["client"].get(path).status_code == 404
     assert env["client"].get(f"/s/{token}/../../op/").status_code in (401, 404)
+    assert env["client"].get("/s/" + "x" * 43).headers["content-type"].startswith("text/html")
 
 
 def test_a_token_cannot_read_or_write_another_session(env):
-    study_id = _create(env)
-    a, b = _register(env, study_id, "A"), _register(env, study_id, "B")
-    ta, tb = _next(env, a), _next(env, b)
+    study_id = create(env)
+    a, b = register(env, study_id, "A"), register(env, study_id, "B")
+    ta, tb = next_trial(env, a), next_trial(env, b)
     client = env["client"]
     assert client.get(tb["image_url"].replace(b, a)).status_code == 404
     assert client.get(ta["image_url"]).status_code == 200
-    before = _snapshot(env)
-    r = _vote(env, a, tb, 5)          # A votes with B's trial and image
+    before = snapshot(env)
+    r = cast_vote(env, a, tb, 5)          # A votes with B's trial and image
     assert r.status_code == 404
-    r = client.post(f"/s/{a}/vote", json=dict(trial=tb["trial"], image=ta["image"], vote=5))
+    r = client.post(f"/s/{a}/vote", json=dict(trial=tb["trial"], image=ta["image"],
+                                              show=1, vote=5))
     assert r.status_code == 404
-    assert _snapshot(env) == before
-    assert _vote(env, b, tb, 2).status_code == 200
-    assert _vote(env, a, ta, 4).status_code == 200
+    assert snapshot(env) == before
+    assert cast_vote(env, b, tb, 2).status_code == 200
+    assert cast_vote(env, a, ta, 4).status_code == 200
     with env["app"].state.sessionmaker() as session:
         votes = {t.id: t.vote for t in session.scalars(select(Trial)) if t.vote}
     assert votes == {ta["trial"]: 4, tb["trial"]: 2}
@@ -344,11 +234,11 @@ def test_a_token_cannot_read_or_write_another_session(env):
     ({"_image": "wrong"}, 409), ({"_trial": "later"}, 409), ({"_trial": "missing"}, 404),
 ])
 def test_malformed_votes_are_refused_and_change_nothing(env, body, status):
-    study_id = _create(env)
-    token = _register(env, study_id, "S1")
-    trial = _next(env, token)
+    study_id = create(env)
+    token = register(env, study_id, "S1")
+    trial = next_trial(env, token)
     time.sleep(VIEW_S)
-    payload = dict(trial=trial["trial"], image=trial["image"], vote=3)
+    payload = dict(trial=trial["trial"], image=trial["image"], show=trial["show"], vote=3)
     body = dict(body)
     if "_drop" in body:
         payload.pop(body.pop("_drop"))
@@ -360,52 +250,52 @@ def test_malformed_votes_are_refused_and_change_nothing(env, body, status):
     elif which == "missing":
         payload["trial"] = 99999
     payload.update(body)
-    before = _snapshot(env)
+    before = snapshot(env)
     r = env["client"].post(f"/s/{token}/vote", json=payload)
     assert r.status_code == status, r.text
-    assert _snapshot(env) == before
+    assert snapshot(env) == before
     raw = env["client"].post(f"/s/{token}/vote", content=b"{not json",
                              headers={"content-type": "application/json"})
     assert raw.status_code == 422
-    assert _snapshot(env) == before
+    assert snapshot(env) == before
 
 
 def test_replayed_early_and_late_votes_are_refused(env):
-    study_id = _create(env, view_s="0.5")
-    token = _register(env, study_id, "S1")
-    trial = _next(env, token)
-    before = _snapshot(env)
-    r = _vote(env, token, trial, 4, wait=False)      # during the view time
+    study_id = create(env, view_s="0.5")
+    token = register(env, study_id, "S1")
+    trial = next_trial(env, token)
+    before = snapshot(env)
+    r = cast_vote(env, token, trial, 4, wait=False)      # during the view time
     assert r.status_code == 409 and "view time" in r.json()["detail"]
-    assert _snapshot(env) == before
+    assert snapshot(env) == before
     time.sleep(0.5)
-    assert _vote(env, token, trial, 4, wait=False).status_code == 200
-    after = _snapshot(env)
+    assert cast_vote(env, token, trial, 4, wait=False).status_code == 200
+    after = snapshot(env)
     for vote in (4, 2, None):                        # replays, same or other vote
-        r = _vote(env, token, trial, vote, wait=False)
+        r = cast_vote(env, token, trial, vote, wait=False)
         assert r.status_code == 409 and "answered already" in r.json()["detail"]
-    assert _snapshot(env) == after
+    assert snapshot(env) == after
     # late: past view + vote + grace, checked with the server's clock moved on
-    nxt = _next(env, token)
-    after = _snapshot(env)
+    nxt = next_trial(env, token)
+    after = snapshot(env)
     with env["app"].state.sessionmaker() as session:
         ref = core.session_ref(session, token)
         shown_at = session.get(Trial, nxt["trial"]).shown_at
         with pytest.raises(core.Refused) as exc:
-            core.record_vote(session, ref, nxt["trial"], nxt["image"], 3,
+            core.record_vote(session, ref, nxt["trial"], nxt["image"], 3, show=nxt["show"],
                              now=shown_at + 0.5 + 2 + core.LATE_GRACE_S + 1)
         assert exc.value.status == 409
-    assert _snapshot(env) == after
+    assert snapshot(env) == after
 
 
 def test_reload_resumes_at_the_unvoted_image_and_missed_votes_stay_missing(env):
-    study_id = _create(env)
-    token = _register(env, study_id, "S1")
-    first = _next(env, token)
-    again = _next(env, token)                         # a reload before voting
+    study_id = create(env)
+    token = register(env, study_id, "S1")
+    first = next_trial(env, token)
+    again = next_trial(env, token)                         # a reload before voting
     assert again["trial"] == first["trial"]
-    assert _vote(env, token, again, None).status_code == 200   # vote time ran out
-    second = _next(env, token)
+    assert cast_vote(env, token, again, None).status_code == 200   # vote time ran out
+    second = next_trial(env, token)
     assert second["trial"] != first["trial"] and second["index"] == 2
     with env["app"].state.sessionmaker() as session:
         t = session.get(Trial, first["trial"])
@@ -413,9 +303,9 @@ def test_reload_resumes_at_the_unvoted_image_and_missed_votes_stay_missing(env):
     assert env["client"].get(first["image_url"]).status_code == 404  # not on screen any more
     assert env["client"].get(second["image_url"]).status_code == 200
     assert second["phase"] == "training"
-    assert _vote(env, token, second, 3).status_code == 200
-    test_votes = _play(env, token, [None, 4, 5, 1])      # finishes (2 + 4 trials)
-    assert _next(env, token) == {"done": True}
+    assert cast_vote(env, token, second, 3).status_code == 200
+    test_votes = play(env, token, [None, 4, 5, 1])      # finishes (2 + 4 trials)
+    assert next_trial(env, token) == {"done": True}
     rows = list(csv.DictReader(io.StringIO(env["client"].get(
         f"/op/studies/{study_id}/votes.csv", auth=AUTH).text)))
     assert len(rows) == 4 and sum(r["vote"] == "" for r in rows) == 1
@@ -430,14 +320,14 @@ def test_reload_resumes_at_the_unvoted_image_and_missed_votes_stay_missing(env):
 def test_exports_votes_and_mos_against_the_votes_cast(env, tmp_path):
     from scipy import stats
 
-    study_id = _create(env)
+    study_id = create(env)
     plans = {"S1": [3, 4, 5, 4, 3, 2], "S2": [1, 2, 4, None, 3, 3], "S3": [2, 2, 1, 1, 5, 5],
              "S4": [5, 5, 5, 5, 5, 5]}
     cast = {}
     for code, plan in plans.items():
-        token = _register(env, study_id, code,
+        token = register(env, study_id, code,
                           **({"ishihara_read": 10} if code == "S4" else {}))
-        cast[code] = _play(env, token, plan)
+        cast[code] = play(env, token, plan)
     with env["app"].state.sessionmaker() as session:
         names = {i.id: i.name for i in session.get(core.Study, study_id).images}
     votes = list(csv.DictReader(io.StringIO(env["client"].get(
@@ -524,18 +414,18 @@ def test_cli_create_export_and_errors(tmp_path, capsys):
 
 
 def test_oversized_votes_and_files_in_text_fields_are_refused(env):
-    study_id = _create(env)
-    token = _register(env, study_id, "S1")
-    trial = _next(env, token)
+    study_id = create(env)
+    token = register(env, study_id, "S1")
+    trial = next_trial(env, token)
     time.sleep(VIEW_S)
-    before = _snapshot(env)
+    before = snapshot(env)
     body = ('{"trial": %d, "image": %d, "vote": 3, "pad": "%s"}'
             % (trial["trial"], trial["image"], "x" * 5000)).encode()
     r = env["client"].post(f"/s/{token}/vote", content=body,
                            headers={"content-type": "application/json"})
     assert r.status_code == 413
     assert r.headers["x-content-type-options"] == "nosniff"
-    assert _snapshot(env) == before
+    assert snapshot(env) == before
     r = env["client"].post(f"/op/studies/{study_id}/subjects", auth=AUTH,
                            data=dict(csrf=env["csrf"], snellen_both=9, ishihara_read=17),
                            files=[("code", ("code.txt", b"S2", "text/plain"))])

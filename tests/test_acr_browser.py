@@ -1,7 +1,8 @@
 """End to end in a real headless browser: two subjects, clicks and keys, reloads, a restart.
 
 Debian's chromium (``/usr/bin/chromium``, or ``$HOLO2D_TEST_CHROMIUM``) driven by
-Playwright for Python; skipped, with the reason, only where no browser exists.
+Playwright for Python (a test dependency); skipped, with the reason, only where no
+browser exists.
 """
 from __future__ import annotations
 
@@ -11,19 +12,18 @@ import io
 import os
 import shutil
 
+import playwright.async_api as playwright_api
 import pytest
 
 CHROMIUM = os.environ.get("HOLO2D_TEST_CHROMIUM", "/usr/bin/chromium")
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 
-playwright_api = pytest.importorskip("playwright.async_api",
-                                     reason="Playwright for Python is not installed")
 if not (os.path.isfile(CHROMIUM) and os.access(CHROMIUM, os.X_OK)) and not shutil.which(CHROMIUM):
     pytest.skip(f"no browser: {CHROMIUM} does not exist (apt-get install chromium)",
                 allow_module_level=True)
 
-from holo2d.acr.testing import Operator, ServerProcess, make_images  # noqa: E402
+from _acr_helpers import Operator, ServerProcess, make_images  # noqa: E402
 
 pytestmark = pytest.mark.browser
 PASSWORD = "browser-test-password"

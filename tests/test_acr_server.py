@@ -6,12 +6,10 @@ import sqlite3
 import threading
 import time
 
+import httpx
 import pytest
 
-httpx = pytest.importorskip("httpx")
-pytest.importorskip("uvicorn")
-
-from holo2d.acr.testing import Operator, ServerProcess, make_images
+from _acr_helpers import Operator, ServerProcess, make_images
 
 PASSWORD = "kill-test-password"
 
@@ -28,8 +26,8 @@ def _voter(url, path, stop, acked, sent, errors):
                 time.sleep(trial["view_s"])
                 vote = rng.randint(1, 5)
                 sent[trial["trial"]] = vote
-                r = client.post(path + "/vote", json=dict(trial=trial["trial"],
-                                                          image=trial["image"], vote=vote))
+                r = client.post(path + "/vote", json=dict(
+                    trial=trial["trial"], image=trial["image"], show=trial["show"], vote=vote))
             except httpx.TransportError:
                 return  # the server is gone
             if r.status_code == 200:
@@ -86,8 +84,8 @@ def test_sigkill_during_voting_loses_no_committed_vote(tmp_path):
                 trial = client.get(path + "/next").json()
                 assert stored[trial["trial"]][0] in ("pending", "shown")
                 time.sleep(0.05)
-                r = client.post(path + "/vote", json=dict(trial=trial["trial"],
-                                                          image=trial["image"], vote=3))
+                r = client.post(path + "/vote", json=dict(
+                    trial=trial["trial"], image=trial["image"], show=trial["show"], vote=3))
                 assert r.status_code == 200
         op = Operator(server.url, PASSWORD)
         rows = op.votes_csv(study).splitlines()[1:]

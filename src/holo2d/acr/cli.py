@@ -85,20 +85,22 @@ def acr_group():
 @click.option("--password", envvar="HOLO2D_ACR_PASSWORD", metavar="TEXT",
               help="Operator password (better: the environment variable "
                    "HOLO2D_ACR_PASSWORD, which other users cannot see).")
+@click.option("--max-upload-mib", default=2048, show_default=True,
+              type=click.IntRange(1, 1 << 20),
+              help="Largest upload of a study's images, MiB (refused before it is read).")
 @common_options
-def serve(db, data_dir, host, port, password):
+def serve(db, data_dir, host, port, password, max_upload_mib):
     """Run the ACR web app: operator pages at /op/, subject links from there."""
-    if not password:
-        raise InputError("no operator password: set HOLO2D_ACR_PASSWORD or pass "
-                         "--password")
-    if len(password) < 8:
-        raise InputError("the operator password needs at least 8 characters")
+    from holo2d.acr.deps import check_operator_password
+
+    check_operator_password(password)
     _check_port(host, port)
     import uvicorn
 
     from holo2d.acr.app import create_app
 
-    app = create_app(_db_url(db, data_dir), password=password, data_dir=data_dir)
+    app = create_app(_db_url(db, data_dir), password=password, data_dir=data_dir,
+                     max_upload_bytes=max_upload_mib * 2**20)
     try:
         loopback = ipaddress.ip_address(host).is_loopback
     except ValueError:

@@ -38,22 +38,26 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
-from sqlalchemy import bindparam, func, select, update
+from sqlalchemy import bindparam, delete, func, insert, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from holo2d.acr.db import (DEFAULT_LABELS, MISSED, PENDING, SHOWN, TEST, TRAINING, VOTED,
-                           Image, Study, Subject, Trial, sync_wal)
-from holo2d.acr.images import CheckedImage, check_file
+                           Image, ImageProblem, Study, Subject, Trial, sync_wal)
+from holo2d.acr.images import CheckedImage, check_file, stored_problem
 from holo2d.errors import InputError
 
 __all__ = ["StudySettings", "Refused", "create_study", "images_from_folder",
-           "update_settings", "register_subject", "record_screening", "session_ref",
-           "next_trial", "record_vote", "progress", "find_study", "SessionRef", "TrialRef",
-           "LATE_GRACE_S"]
+           "update_settings", "settings_of", "register_subject", "record_screening",
+           "session_ref", "peek_next", "next_trial", "record_vote", "progress", "find_study",
+           "record_image_problem", "image_problems", "verify_images", "SessionRef",
+           "TrialRef", "LATE_GRACE_S", "SETTINGS_KEYS"]
 
 #: a vote may arrive this long after the vote time (a retry across a server restart)
 LATE_GRACE_S = 30.0
+#: the study settings the operator edits, in the order the forms show them
+SETTINGS_KEYS = ("name", "n_subjects", "view_s", "vote_s", "labels", "snellen_lines",
+                 "snellen_pass", "ishihara_plates", "ishihara_pass")
 _CODE = re.compile(r"^[A-Za-z0-9_.-]{1,40}$")
 
 
@@ -161,8 +165,8 @@ def create_study(session: Session, data_dir, settings: StudySettings,
                 raise InputError(f"{phase} image name {im.name!r} appears twice; "
                                  "rename one of the files")
             seen.add(im.name)
-    if session.scalar(select(Study.id).where(Study.name == settings.name)) is not None:
-        raise InputError(f"a study named {settings.name!r} exists; choose another name")
+    if _name_taken(session, settings.name):
+        raise _name_exists(settings.name)
     data_dir = Path(data_dir)
     storage = f"studies/{secrets.token_hex(8)}"
     root = data_dir / storage
@@ -183,11 +187,26 @@ def create_study(session: Session, data_dir, settings: StudySettings,
                                           width=im.width, height=im.height))
         session.add(study)
         session.commit()
+    except IntegrityError:  # the same name, created at the same time by another request
+        session.rollback()
+        shutil.rmtree(root, ignore_errors=True)
+        raise _name_exists(settings.name) from None
     except BaseException:
         session.rollback()
         shutil.rmtree(root, ignore_errors=True)
         raise
     return study
+
+
+def _name_taken(session: Session, name: str, other_than: int | None = None) -> bool:
+    query = select(Study.id).where(Study.name == name)
+    if other_than is not None:
+        query = query.where(Study.id != other_than)
+    return session.scalar(query) is not None
+
+
+def _name_exists(name: str) -> InputError:
+    return InputError(f"a study named {name!r} exists; choose another name")
 
 
 def _copy_checked(im: CheckedImage, target: Path) -> None:
@@ -208,9 +227,41 @@ def _has_subjects(session: Session, study: Study) -> bool:
                           .where(Subject.study_id == study.id)) > 0
 
 
-def update_settings(session: Session, study: Study, settings: StudySettings) -> Study:
-    """Change a study's settings; once a subject is registered only the subject count."""
+def settings_of(study) -> dict:
+    """The operator-editable settings of a Study (or StudySettings), as plain values."""
+    return {k: (list(getattr(study, k)) if k == "labels" else getattr(study, k))
+            for k in SETTINGS_KEYS}
+
+
+def _stale(shown: dict, current: dict) -> list[str]:
+    """``key: shown -> now`` for every setting that differs from what the form showed."""
+    def same(a, b):
+        if isinstance(b, float):
+            try:
+                return float(a) == b
+            except (TypeError, ValueError):
+                return False
+        return a == b
+
+    return [f"{k} {shown.get(k)!r} -> {current[k]!r}" for k in SETTINGS_KEYS
+            if not same(shown.get(k), current[k])]
+
+
+def update_settings(session: Session, study: Study, settings: StudySettings,
+                    shown: dict) -> Study:
+    """Change a study's settings; once a subject is registered only the subject count.
+
+    ``shown`` is :func:`settings_of` the study as the operator's form showed
+    it: when the study's settings have changed since (another operator saved
+    first), nothing is saved and :class:`Refused` (409) says what changed.
+    The caller locks the study's row (``with_for_update``) or the database.
+    """
     settings.check()
+    changed_meanwhile = _stale(shown, settings_of(study))
+    if changed_meanwhile:
+        raise Refused(409, "the settings were changed since this page was loaded ("
+                      + "; ".join(changed_meanwhile) + "); nothing was saved: reload the "
+                      "page and make your change again")
     if _has_subjects(session, study):
         fixed = ("view_s", "vote_s", "labels", "snellen_lines", "snellen_pass",
                  "ishihara_plates", "ishihara_pass")
@@ -224,13 +275,15 @@ def update_settings(session: Session, study: Study, settings: StudySettings) -> 
         if settings.n_subjects < count:
             raise InputError(f"{count} subjects are registered; the number of subjects "
                              "cannot be lower")
-    elif settings.name != study.name and session.scalar(
-            select(Study.id).where(Study.name == settings.name)) is not None:
-        raise InputError(f"a study named {settings.name!r} exists; choose another name")
-    for key in ("name", "view_s", "vote_s", "labels", "n_subjects", "snellen_lines",
-                "snellen_pass", "ishihara_plates", "ishihara_pass"):
+    elif settings.name != study.name and _name_taken(session, settings.name, study.id):
+        raise _name_exists(settings.name)
+    for key in SETTINGS_KEYS:
         setattr(study, key, getattr(settings, key))
-    session.commit()
+    try:
+        session.commit()
+    except IntegrityError:
+        session.rollback()
+        raise _name_exists(settings.name) from None
     return study
 
 
@@ -356,6 +409,12 @@ def session_ref(conn, token: str) -> SessionRef | None:
     return None if row is None else SessionRef(*row)
 
 
+def peek_next(conn, ref: SessionRef) -> TrialRef | None:
+    """The subject's first unanswered trial, not marked shown; None when done."""
+    row = conn.execute(_SELECT_NEXT, {"b_subject": ref.subject_id}).first()
+    return None if row is None else TrialRef(*row)
+
+
 def next_trial(conn, ref: SessionRef, now: float | None = None, *,
                lock=contextlib.nullcontext()) -> TrialRef | None:
     """Serve the subject's first unanswered trial (marked shown now); None when done.
@@ -386,14 +445,16 @@ def next_trial(conn, ref: SessionRef, now: float | None = None, *,
 
 
 def record_vote(conn, ref: SessionRef, trial_id: int, image_id: int,
-                vote: int | None, now: float | None = None, *,
+                vote: int | None, now: float | None = None, *, show: int,
                 lock=contextlib.nullcontext(), sync: bool = True) -> str:
     """Record ``vote`` (1-5, or None for a missed vote) for the trial being shown.
 
-    Returns the trial's new status (``voted`` or ``missed``).  Refused (and
-    nothing changed) when the trial is not this subject's (404), names another
-    image, is not the one on screen, was answered already, or the vote comes
-    during the view time or after the vote time (409).  When it returns, the
+    ``show`` is the trial's show count that :func:`next_trial` gave the page
+    that votes (``TrialRef.shows``).  Returns the trial's new status (``voted``
+    or ``missed``).  Refused (and nothing changed) when the trial is not this
+    subject's (404), names another image, is not the one on screen, was
+    answered already, was shown again since (in another tab or window), or
+    the vote comes during the view time or after the vote time (409).  When it returns, the
     vote is committed and on disk (with ``sync=False`` committed only: the
     caller then runs :func:`~holo2d.acr.db.sync_wal`).  ``lock`` (the app's
     writer lock) is held for the conditional update and its commit only.
@@ -411,6 +472,9 @@ def record_vote(conn, ref: SessionRef, trial_id: int, image_id: int,
         raise Refused(409, "this image has been answered already")
     if row.status != SHOWN:
         raise Refused(409, "this image has not been shown yet")
+    if row.shows != show:
+        raise Refused(409, "this image was shown again in another tab or window since; "
+                      "this vote does not count: vote there")
     elapsed = now - row.shown_at
     if elapsed < ref.view_s * 0.95 - 0.05:
         raise Refused(409, "the view time is not over: vote on the grey screen")
@@ -418,7 +482,7 @@ def record_vote(conn, ref: SessionRef, trial_id: int, image_id: int,
         raise Refused(409, "the vote time is over; the image will be shown again")
     status = VOTED if vote is not None else MISSED
     with lock:
-        result = conn.execute(_ANSWER, {"b_trial": trial_id, "b_shows": row.shows,
+        result = conn.execute(_ANSWER, {"b_trial": trial_id, "b_shows": show,
                                         "b_status": status, "b_vote": vote, "b_now": now})
         if result.rowcount != 1:
             conn.rollback()
@@ -476,3 +540,38 @@ def find_study(session: Session, key: str | None) -> Study:
             return s
     names = ", ".join(repr(s.name) for s in studies) or "none"
     raise InputError(f"no study {key!r} in the database (studies: {names})")
+
+
+def record_image_problem(conn, image_id: int, problem: str | None, now: float | None = None,
+                         *, lock=contextlib.nullcontext()) -> None:
+    """Store (or, with ``problem`` None, clear) what is wrong with an image's file."""
+    with lock:
+        conn.execute(delete(ImageProblem).where(ImageProblem.image_id == image_id))
+        if problem is not None:
+            conn.execute(insert(ImageProblem).values(
+                image_id=image_id, problem=problem[:300],
+                found_at=time.time() if now is None else now))
+        conn.commit()
+
+
+def image_problems(session: Session, study: Study) -> list[tuple[Image, str, float]]:
+    """``(image, problem, found_at)`` of the study's images whose files were found bad."""
+    rows = session.execute(
+        select(Image, ImageProblem.problem, ImageProblem.found_at)
+        .join(ImageProblem, ImageProblem.image_id == Image.id)
+        .where(Image.study_id == study.id).order_by(Image.phase, Image.name))
+    return [tuple(r) for r in rows]
+
+
+def verify_images(session: Session, data_dir, study: Study, *,
+                  lock=contextlib.nullcontext()) -> list[tuple[Image, str | None]]:
+    """Check every image file of ``study`` against its SHA-256; store what is found.
+
+    Returns ``(image, problem or None)`` per image, in the study's order.
+    """
+    out = []
+    for image in study.images:
+        problem = stored_problem(Path(data_dir) / image.path, image.sha256)
+        record_image_problem(session, image.id, problem, lock=lock)
+        out.append((image, problem))
+    return out

@@ -35,7 +35,7 @@ from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship,
 
 from holo2d.errors import InputError
 
-__all__ = ["Base", "Study", "Image", "Subject", "Trial", "make_engine", "init_db",
+__all__ = ["Base", "Study", "Image", "ImageProblem", "Subject", "Trial", "make_engine", "init_db",
            "session_factory", "default_db_url", "sync_wal", "WalFlusher",
            "start_checkpointer", "PENDING", "SHOWN", "VOTED", "MISSED", "TRAINING", "TEST",
            "DEFAULT_LABELS"]
@@ -96,6 +96,23 @@ class Image(Base):
     height: Mapped[int] = mapped_column(Integer)
 
     study: Mapped[Study] = relationship(back_populates="images")
+
+
+class ImageProblem(Base):
+    """A stored image file found missing or changed (its SHA-256 differs) on disk.
+
+    Written when a subject's page asks for the image, or when the operator
+    verifies a study's files; removed when a later check finds the file intact.
+    A table of its own, so that databases made before it keep working.
+    """
+
+    __tablename__ = "acr_image_problem"
+
+    image_id: Mapped[int] = mapped_column(ForeignKey("acr_image.id"), primary_key=True)
+    problem: Mapped[str] = mapped_column(String(300))
+    found_at: Mapped[float] = mapped_column(Float)
+
+    image: Mapped[Image] = relationship()
 
 
 class Subject(Base):

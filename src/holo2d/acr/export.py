@@ -11,6 +11,11 @@ over the votes of the subjects who passed the screening, missed votes left out:
 confidence interval ``mos -/+ t(0.975, n-1) * s / sqrt(n)`` (sample standard
 deviation ``s``).  Empty fields where they are undefined (no vote; one vote has
 no interval).
+
+Both files are safe to open in a spreadsheet: a text cell (an image name, a
+subject code) that begins with ``=``, ``+``, ``-``, ``@``, a tab or a carriage
+return, which a spreadsheet would run as a formula, is written with a leading
+``'`` (OWASP's advice on CSV injection); numbers are written as numbers.
 """
 from __future__ import annotations
 
@@ -23,7 +28,14 @@ from sqlalchemy.orm import Session
 
 from holo2d.acr.db import MISSED, TEST, VOTED, Image, Study, Subject, Trial
 
-__all__ = ["vote_rows", "mos_rows", "votes_csv", "mos_csv", "mos"]
+__all__ = ["vote_rows", "mos_rows", "votes_csv", "mos_csv", "mos", "safe_cell"]
+
+_FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def safe_cell(text: str) -> str:
+    """``text`` for a CSV cell that no spreadsheet runs as a formula (a leading ``'``)."""
+    return "'" + text if text.startswith(_FORMULA_START) else text
 
 
 def vote_rows(session: Session, study: Study, phase: str = TEST) -> list[tuple]:
@@ -74,7 +86,8 @@ def votes_csv(session: Session, study: Study, phase: str = TEST) -> str:
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(["subject", "image", "vote", "excluded"])
     for code, name, vote, excluded in vote_rows(session, study, phase):
-        writer.writerow([code, name, "" if vote is None else vote, excluded])
+        writer.writerow([safe_cell(code), safe_cell(name), "" if vote is None else vote,
+                         excluded])
     return buf.getvalue()
 
 
@@ -83,5 +96,5 @@ def mos_csv(session: Session, study: Study, phase: str = TEST) -> str:
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(["image", "n", "mos", "ci95_low", "ci95_high"])
     for name, n, m, lo, hi in mos_rows(session, study, phase):
-        writer.writerow([name, n, _fmt(m), _fmt(lo), _fmt(hi)])
+        writer.writerow([safe_cell(name), n, _fmt(m), _fmt(lo), _fmt(hi)])
     return buf.getvalue()

@@ -15,7 +15,8 @@ from pathlib import Path
 from holo2d.errors import InputError
 
 __all__ = ["CheckedImage", "check_file", "check_image", "check_image_name",
-           "MAX_IMAGE_BYTES", "BROWSER_FORMATS"]
+           "read_stored", "stored_problem", "StoredFileCache", "MAX_IMAGE_BYTES",
+           "BROWSER_FORMATS"]
 
 #: Pillow format -> (file suffix, media type); formats every browser displays
 BROWSER_FORMATS = {
@@ -114,3 +115,68 @@ def check_image(name: str, data: bytes) -> CheckedImage:
     suffix, media_type = BROWSER_FORMATS[fmt]
     return CheckedImage(name, None, hashlib.sha256(data).hexdigest(), suffix, media_type,
                         width, height)
+
+
+def _sha256_of(path: Path) -> tuple[bytes, str]:
+    data = path.read_bytes()
+    return data, hashlib.sha256(data).hexdigest()
+
+
+def read_stored(path, sha256: str) -> tuple[bytes | None, str | None]:
+    """The bytes of a study's stored image file, checked against its SHA-256.
+
+    Returns ``(data, None)`` for an intact file, ``(None, problem)`` for a
+    missing, unreadable or changed one (``problem`` is one line for the
+    operator).  The bytes served are the bytes checked.
+    """
+    path = Path(path)
+    try:
+        data, digest = _sha256_of(path)
+    except FileNotFoundError:
+        return None, f"the file {path} is missing"
+    except OSError as exc:
+        return None, f"the file {path} cannot be read ({exc.strerror})"
+    if digest != sha256:
+        return None, (f"the file {path} was changed after the study was created "
+                      "(its SHA-256 differs)")
+    return data, None
+
+
+class StoredFileCache:
+    """Stored files known intact, by their stat: the quick check before an image is served.
+
+    :meth:`known_good` asks only ``stat`` (no read); :meth:`check` hashes the
+    file and remembers an intact one.  The full check still runs when the
+    image itself is sent (:func:`read_stored`).
+    """
+
+    def __init__(self):
+        self._ok: dict[str, tuple] = {}
+
+    @staticmethod
+    def _key(path: Path, sha256: str):
+        try:
+            st = path.stat()
+        except OSError:
+            return None
+        return (st.st_size, st.st_mtime_ns, st.st_ino, sha256)
+
+    def known_good(self, path, sha256: str) -> bool:
+        key = self._key(Path(path), sha256)
+        return key is not None and self._ok.get(str(path)) == key
+
+    def check(self, path, sha256: str) -> str | None:
+        """:func:`stored_problem`, remembering an intact file."""
+        path = Path(path)
+        key = self._key(path, sha256)
+        problem = stored_problem(path, sha256)
+        if problem is None and key is not None:
+            self._ok[str(path)] = key
+        else:
+            self._ok.pop(str(path), None)
+        return problem
+
+
+def stored_problem(path, sha256: str) -> str | None:
+    """None when the stored file ``path`` is intact, else what is wrong (one line)."""
+    return read_stored(path, sha256)[1]

@@ -7,7 +7,7 @@
   const base = app.dataset.base;
   const testCount = Number(app.dataset.testCount || 0);
   const $ = (id) => document.getElementById(id);
-  const SCREENS = ["start", "break", "view", "vote", "done"];
+  const SCREENS = ["start", "break", "view", "vote", "done", "paused"];
   const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
 
   function show(name) {
@@ -73,18 +73,36 @@
     });
   }
 
+  // where the mouse is: a new vote screen shows no button hovered until the mouse moves
+  let pointer = null;
+  document.addEventListener("pointermove", (event) => {
+    const buttons = $("buttons");
+    if (buttons.classList.contains("fresh") && pointer &&
+        Math.hypot(event.clientX - pointer[0], event.clientY - pointer[1]) > 3) {
+      buttons.classList.remove("fresh");
+    }
+    if (!buttons.classList.contains("fresh") || !pointer) pointer = [event.clientX, event.clientY];
+  });
+
+  // the countdown: the bar's fill shrinks from full to nothing over the vote time; started
+  // once the vote screen is shown (a transition on a hidden element does not run)
+  function startCountdown(fill, seconds) {
+    fill.style.transition = "none";
+    fill.style.transform = "scaleX(1)";
+    void fill.getBoundingClientRect();
+    requestAnimationFrame(() => {
+      fill.style.transition = "transform " + seconds + "s linear";
+      fill.style.transform = "scaleX(0)";
+    });
+  }
+
   // the vote screen: resolves with 1..5 (click or key) or null when the vote time runs out
   function askVote(trial) {
     return new Promise((resolve) => {
       const buttons = Array.from(document.querySelectorAll("button.acr"));
-      const fill = $("timebar-fill");
       $("counter").textContent =
         (trial.phase === "training" ? "Training " : "") + trial.index + " / " + trial.count;
-      fill.style.transition = "none";
-      fill.style.transform = "scaleX(1)";
-      void fill.offsetWidth;
-      fill.style.transition = "transform " + trial.vote_s + "s linear";
-      fill.style.transform = "scaleX(0)";
+      $("buttons").classList.add("fresh");
       let finished = false;
       let timer = null;
       const finish = (vote) => {
@@ -113,14 +131,49 @@
       document.addEventListener("keydown", onKey);
       show("vote");
       document.activeElement && document.activeElement.blur && document.activeElement.blur();
+      startCountdown($("timebar-fill"), trial.vote_s);
       timer = setTimeout(() => finish(null), trial.vote_s * 1000);
     });
+  }
+
+  // a missing or damaged image file on the server: wait for the operator, no retry loop
+  async function pause(resp) {
+    $("paused-message").textContent = await detail(resp);
+    show("paused");
+    fullscreen(false);
+    await waitForButton($("retry-button"));
+    fullscreen(true);
+  }
+
+  // the trial's image, checked by the server before it is sent; false: ask /next again
+  async function load(img, trial) {
+    const resp = await request("GET", trial.image_url);
+    if (resp.status === 409) {
+      await pause(resp);
+      return false;
+    }
+    if (!resp.ok) return false; // not on screen any more (shown again elsewhere)
+    const url = URL.createObjectURL(await resp.blob());
+    if (img.src.startsWith("blob:")) URL.revokeObjectURL(img.src);
+    img.src = url;
+    try {
+      await img.decode();
+      return true;
+    } catch (err) {
+      status("This image cannot be shown by this browser. Please call the operator.");
+      await sleep(5000);
+      return false;
+    }
   }
 
   async function run() {
     const img = $("stimulus");
     for (;;) {
       const resp = await request("GET", base + "/next");
+      if (resp.status === 409) {
+        await pause(resp);
+        continue;
+      }
       if (!resp.ok) {
         status("This session cannot go on: " + (await detail(resp)) + ". Please call the operator.");
         return;
@@ -132,18 +185,12 @@
         return;
       }
       app.dataset.trial = String(trial.trial);
-      img.src = trial.image_url;
-      try {
-        await img.decode();
-      } catch (err) {
-        await sleep(500); // not loaded (server restarting?): ask again
-        continue;
-      }
+      if (!(await load(img, trial))) continue;
       show("view");
       await sleep(trial.view_s * 1000);
       const vote = await askVote(trial);
       const answer = await request("POST", base + "/vote", {
-        trial: trial.trial, image: trial.image, vote,
+        trial: trial.trial, image: trial.image, show: trial.show, vote,
       });
       if (!answer.ok && answer.status !== 409) {
         // 409: answered already (a retry whose first try was committed) or the image must be

@@ -1,0 +1,1 @@
+"""The ACR app's routes, one router per area: operator pages, exports, subject pages."""
