@@ -37,7 +37,8 @@ def test_focal_stack_one_file_per_patch(cli, raw, tmp_path):
 def test_stereo_and_anaglyph(cli, raw, tmp_path):
     out = tmp_path / "s.png"
     assert cli(["extract", raw, "-o", out, "--pitch", 15, "--method", "sspbe", "--patch", 4,
-                "--height", 20, "--stereo", 4, "--anaglyph", "--side-by-side", "-q"]) == 0
+                "--height", 20, "--stereo", 4, "--anaglyph", "--no-zero-parallax", "--side-by-side",
+                "-q"]) == 0
     names = sorted(p.name for p in tmp_path.glob("s_*.png"))
     assert names == ["s_anaglyph.png", "s_left.png", "s_right.png", "s_sbs.png"]
     left, right = read_image(tmp_path / "s_left.png"), read_image(tmp_path / "s_right.png")
@@ -65,7 +66,8 @@ def _png_0x0(path):
 
 
 @pytest.mark.parametrize("case", ["missing", "truncated", "text", "zero", "big_pitch",
-                                  "neg_pitch", "nan_pitch", "big_crop", "no_folder", "same"])
+                                  "neg_pitch", "nan_pitch", "zero_pitch", "inf_pitch", "big_crop",
+                                  "no_folder", "same", "folder", "exists"])
 def test_bad_input(cli, raw, tmp_path, capsys, case):
     out = tmp_path / "out.png"
     args = ["extract", raw, "-o", out, "--pitch", 15, "--method", "sspbe", "--patch", 4]
@@ -99,6 +101,17 @@ def test_bad_input(cli, raw, tmp_path, capsys, case):
     elif case == "nan_pitch":
         args[5] = "nan"
         expected = "pitch_x must be a positive finite number of pixels, got nan; give the micro-image pitch, e.g. --pitch 75"
+    elif case in ("zero_pitch", "inf_pitch"):
+        args[5] = 0 if case == "zero_pitch" else "inf"
+        expected = (f"pitch_x must be a positive finite number of pixels, got "
+                    f"{'0.0' if case == 'zero_pitch' else 'inf'}; give the micro-image pitch, e.g. --pitch 75")
+    elif case == "folder":
+        args[3] = f"{tmp_path}/"
+        expected = f"cannot write '{tmp_path}/': it is a folder; give an image file name such as '{tmp_path / 'out.png'}'"
+    elif case == "exists":
+        out.write_bytes(b"old")
+        expected = (f"'{out}' already exists; holo2d does not overwrite it unless told: "
+                    "give --overwrite (-y) to replace it, or choose another output name")
     elif case == "big_crop":
         args += ["--crop", "30,30,0,0"]
         expected = "crop window (up 30, down 30, left 0, right 0) is larger than the 90x60 image; reduce --crop"
@@ -113,7 +126,9 @@ def test_bad_input(cli, raw, tmp_path, capsys, case):
     before = raw.read_bytes()
     assert cli(args) == 2
     _one_line_error(capsys, expected)
-    if case != "same":
+    if case == "exists":
+        assert out.read_bytes() == b"old"
+    elif case not in ("same", "folder"):
         assert not out.exists()
     assert raw.read_bytes() == before
     leftovers = [p.name for p in tmp_path.rglob("*") if p.name.startswith(".")]

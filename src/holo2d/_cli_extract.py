@@ -1,7 +1,10 @@
 """``holo2d extract``: one holoscopic image in, 2D image(s) out."""
 from __future__ import annotations
 
+import contextlib
 import logging
+import math
+import os
 import sys
 from pathlib import Path
 
@@ -10,6 +13,7 @@ import numpy as np
 
 from holo2d._cli_common import common_options
 from holo2d.errors import InputError
+from holo2d.methods import DEFAULT
 
 log = logging.getLogger("holo2d")
 
@@ -77,8 +81,12 @@ def _camera_from_options(o):
 @click.option("-o", "--output", "out", required=True, type=click.Path(),
               help="Output image (.png, .tif, .bmp); for a video or frame sequence RAW, "
                    "a folder or a video file (.mp4, .mkv, ...).")
-@click.option("-m", "--method", default="dapbe", show_default=True,
-              help="ave, vsbe, sspe, sspbe, dme, dbe or dapbe.")
+@click.option("-m", "--method", default=None,
+              help=f"ave, vsbe, sspe, sspbe, dme, dbe, dapbe, refocus, ... [default: {DEFAULT} "
+                   "for plenoptic 2.0, refocus for plenoptic 1.0]")
+@click.option("--optics", type=click.Choice(["auto", "p1", "p2"]), default="auto", show_default=True,
+              help="Plenoptic 1.0 (micro-images image the pupil: light-field microscopes, "
+                   "Lytro) or 2.0 (focused: micro-images hold scene patches); auto detects it.")
 @click.option("--camera", type=click.Path(dir_okay=False), help="Camera TOML file (SPEC §2).")
 @click.option("--pitch", type=float, help="Micro-image pitch in pixels (both axes).")
 @click.option("--pitch-x", type=float, help="Pitch along a row.")
@@ -91,18 +99,31 @@ def _camera_from_options(o):
 @click.option("--crop", help="U,D,L,R samples removed from each side (thesis Eq. 7).")
 @click.option("--pov", default="0,0", show_default=True, help="X,Y point of view in samples.")
 @click.option("--patch", help="Patch size M, or START:STOP:STEP for a focal stack.")
+@click.option("--shift", type=float, default=None,
+              help="refocus: shift in micro-lenses per sample (default: the main subject's).")
 @click.option("--aperture", type=float, default=None, help="Blending aperture (sigma / PS).")
 @click.option("--bayer", type=click.Choice(["RGGB", "BGGR", "GRBG", "GBRG"]),
               help="RAW is a Bayer mosaic with this pattern (dbe demosaics in the projection).")
-@click.option("--height", type=int, default=1080, show_default=True, help="Output height.")
+@click.option("--height", type=click.IntRange(min=1), default=None,
+              help="Output height in pixels.  Default: the method's native resolution, never "
+                   "taller than the raw; --height 1080 is the thesis's test condition.")
 @click.option("--fit", type=click.Choice(["crop", "pad", "none"]), default="crop",
               show_default=True, help="Meet the holoscopic aspect by cutting or black bars.")
 @click.option("--bits", type=click.Choice(["8", "16"]), default="8", show_default=True)
+@click.option("--exposure", type=click.Choice(["auto", "raw"]), default="auto", show_default=True,
+              help="auto: a raw whose white point (99.9th percentile) is below half of full "
+                   "scale is scaled to it, one gain for every view and frame; raw: absolute values.")
+@click.option("--flip", type=click.Choice(["h", "v"]), default=None,
+              help="Mirror the output left-right (h) or top-bottom (v), for mirrored captures.")
 @click.option("--patch-map", type=click.Path(dir_okay=False),
-              help="Write the patch-size map (.npy and a viewable .png beside it).")
+              help="Write the patch-size map: X.png (colour, at the output's size, with a "
+                   "scale) and X.npy (the numbers, one per micro-image); give either name.")
 @click.option("--stereo", type=float, help="Write a left/right pair BASELINE samples apart.")
 @click.option("--side-by-side", is_flag=True, help="With --stereo: also a side-by-side image.")
 @click.option("--anaglyph", is_flag=True, help="With --stereo: also a red-cyan anaglyph.")
+@click.option("--zero-parallax/--no-zero-parallax", default=True, show_default=True,
+              help="Anaglyph: shift the views so that the main subject (the median disparity) "
+                   "is at zero parallax.")
 @click.option("--views", help="RxC grid of PoVs (autostereoscopic displays).")
 @click.option("--view-step", type=float, default=1.0, show_default=True,
               help="PoV spacing in samples for --views.")
@@ -112,10 +133,14 @@ def _camera_from_options(o):
               help="Video output: H.264/VP9 quality (lower is better).")
 @click.option("--save-camera", type=click.Path(dir_okay=False),
               help="Save the camera used (detected or given) as TOML.")
+@click.option("-y", "--overwrite", is_flag=True,
+              help="Replace outputs that exist (images, videos, folders, patch maps); "
+                   "without it an existing output is refused.")
 @common_options
-def extract(raw, out, method, camera, pitch, pitch_x, pitch_y, offset, rotation, grid,
-            inverted, rotate180, crop, pov, patch, aperture, bayer, height, fit, bits, patch_map,
-            stereo, side_by_side, anaglyph, views, view_step, fps, crf, save_camera):
+def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, rotation, grid,
+            inverted, rotate180, crop, pov, patch, shift, aperture, bayer, height, fit, bits,
+            exposure, flip, patch_map, stereo, side_by_side, anaglyph, zero_parallax, views,
+            view_step, fps, crf, save_camera, overwrite):
     """Extract 2D image(s) from a holoscopic image RAW.
 
     RAW may also be a holoscopic video (.mp4, .mov, .mkv, .avi, .webm), a
@@ -123,33 +148,36 @@ def extract(raw, out, method, camera, pitch, pitch_x, pitch_y, offset, rotation,
     extracted with one camera, into a folder or a video file; a stopped run
     resumes when the same command is given again.
 
+    The output has the method's native resolution (never taller than RAW)
+    unless --height is given; a dim raw is scaled to its white point unless
+    --exposure raw; plenoptic 1.0 raws are detected and refocused.  -v says
+    what was detected and chosen.
+
     \b
     Examples:
       holo2d extract raw.png -o out.png                       (detect grid, DAPBe)
-      holo2d extract raw.png -o out.png --pitch 75 --inverted --patch-map pm.npy
+      holo2d extract raw.png -o out.png --pitch 75 --inverted --patch-map pm.png
       holo2d extract raw.png -o f.png --method sspbe --patch 6:14:0.5 --camera cam.toml
       holo2d extract raw.png -o s.png --camera cam.toml --stereo 6 --anaglyph
       holo2d extract raw.png -o v.png --camera cam.toml --views 3x3 --view-step 4
+      holo2d extract raw.png -o out.png --height 1080        (the thesis's output size)
       holo2d extract shot.mp4 -o shot_2d.mp4 --camera cam.toml       (video)
       holo2d extract 'frames/*.png' -o frames_2d/ --pitch 28        (sequence)
     """
     from holo2d import api
-    from holo2d.io import check_output_path, tagged_path, write_image
-
-    opts = dict(pitch=pitch, pitch_x=pitch_x, pitch_y=pitch_y, offset=offset, rotation=rotation,
-                grid=grid, inverted=inverted, rotate180=rotate180, crop=crop, camera=camera)
     from holo2d.sequence import is_sequence
 
-    out = Path(out)
+    for name, value in (("pitch_x", pitch), ("pitch_x", pitch_x), ("pitch_y", pitch_y)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise InputError(f"{name} must be a positive finite number of pixels, got {value}; "
+                             "give the micro-image pitch, e.g. --pitch 75")
+    opts = dict(pitch=pitch, pitch_x=pitch_x, pitch_y=pitch_y, offset=offset, rotation=rotation,
+                grid=grid, inverted=inverted, rotate180=rotate180, crop=crop, camera=camera)
     sequence = is_sequence(raw)
-    if not sequence:
-        check_output_path(out, [raw])
-    if patch_map:
-        pm = Path(patch_map)
-        if pm.suffix.lower() != ".npy":
-            raise InputError(f"--patch-map must end in .npy, got '{pm}'")
-        if not (pm.parent if str(pm.parent) else Path(".")).is_dir():
-            raise InputError(f"cannot write '{pm}': folder '{pm.parent}' does not exist; create it first")
+    out_text, out = str(out), Path(out)
+    if not sequence and (out_text.endswith(("/", os.sep)) or out.is_dir()):
+        raise InputError(f"cannot write '{out_text}': it is a folder; give an image file "
+                         f"name such as '{out / 'out.png'}'")
     if views is not None:
         try:
             rows, cols = (int(v) for v in views.lower().split("x"))
@@ -164,63 +192,154 @@ def extract(raw, out, method, camera, pitch, pitch_x, pitch_y, offset, rotation,
         raise InputError("--side-by-side and --anaglyph need --stereo BASELINE")
     pov_xy = _floats(pov, 2, "--pov")
     patches = _patches(patch)
-    m = api.get_method(method)
-    options = {}
-    if aperture is not None:
-        options["aperture"] = aperture
-    if bayer is not None:
-        options["bayer"] = bayer
+    options = {k: v for k, v in (("aperture", aperture), ("bayer", bayer), ("shift", shift))
+               if v is not None}
+    # a method's options are checked before anything is read (the automatic
+    # methods, DEFAULT and refocus, take no --patch either)
+    api.check_options(method or DEFAULT, None if patches is None else patches[0], **options)
+    if method is not None and patch_map and not api.get_method(method).has_patch_map:
+        raise InputError(f"method '{method}' has no patch-size map; use dapbe, dme or dbe")
     if sequence:
-        _extract_sequence(raw, out, method, _camera_from_options(opts), pov_xy, patches,
-                          options, height, fit, int(bits), stereo, grid_views, view_step,
-                          side_by_side or anaglyph, patch_map, save_camera, fps, crf)
+        _extract_sequence(raw, out, method, optics, opts, pov_xy, patches, options, height,
+                          fit, int(bits), stereo, grid_views, view_step,
+                          side_by_side or anaglyph, patch_map, save_camera, fps, crf,
+                          exposure, flip, overwrite)
         return
 
+    outputs = _single_outputs(raw, out, api.view_povs(stereo, grid_views, view_step, pov_xy),
+                              patches, side_by_side, anaglyph, patch_map, overwrite)
     image = api.read(raw)
-    cam = _camera_from_options(opts)
+    cam = _camera(opts)
+    gain = _gain(image, exposure)
     lf = api.prepare(image, cam)
     log.info("camera: %s", lf.camera.to_dict())
     log.info("%d x %d complete micro-images of %d x %d samples", *lf.grid_shape[::-1],
              *lf.samples[::-1])
+    method = _choose_method(lf, method, optics)
+    api.check_options(method, None if patches is None else patches[0], **options)
+    m = api.get_method(method)
+    if patch_map and not m.has_patch_map:
+        raise InputError(f"method '{method}' has no patch-size map; use dapbe, dme or dbe, "
+                         "or --optics p2")
 
     results = []  # (path, image)
     pmap = None
     from holo2d.progress import progress
-    jobs = [(v_tag, v_pov, p) for v_tag, v_pov in api.view_povs(stereo, grid_views, view_step, pov_xy)
-            for p in (patches or [None])]
-    for v_tag, v_pov, p in progress(jobs, desc=method, unit="image"):
+    for (v_tag, v_pov, p), path in progress(outputs["views"], desc=method, unit="image"):
         ex = api.render(lf, method, pov=v_pov, patch=p, height=height, fit=fit,
-                        patch_map=bool(patch_map) and m.has_patch_map, **options)
-        tag = v_tag
-        if patches is not None and len(patches) > 1:
-            tag = "_".join(t for t in (tag, f"M{p:g}") if t)
-        results.append((tagged_path(out, tag), ex.image))
+                        patch_map=bool(patch_map), exposure=gain, flip=flip, **options)
+        results.append((path, ex.image))
         if ex.patch_map is not None and pmap is None:
             pmap = ex.patch_map
     if stereo is not None and (side_by_side or anaglyph):
-        left = next(img for path, img in results if path.stem.endswith("_left"))
-        right = next(img for path, img in results if path.stem.endswith("_right"))
+        left, right = results[0][1], results[1][1]
         if side_by_side:
-            results.append((tagged_path(out, "sbs"), np.concatenate([left, right], axis=1)))
+            results.append((outputs["sbs"], np.concatenate([left, right], axis=1)))
         if anaglyph:
-            results.append((tagged_path(out, "anaglyph"), api.anaglyph(left, right)))
+            results.append((outputs["anaglyph"], api.anaglyph(left, right, zero_parallax)))
+    from holo2d.io import write_image
+    from holo2d.output import write_patch_map
     for path, img in results:
         write_image(path, img, bits=int(bits), inputs=[raw])
         click.echo(str(path))
     if patch_map:
-        if pmap is None:
-            raise InputError(f"method '{method}' has no patch-size map; use dapbe, dme or dbe")
-        write_patch_map(Path(patch_map), pmap, inputs=[raw])
-        click.echo(str(patch_map))
+        for path in write_patch_map(patch_map, pmap, results[0][1].shape[:2], inputs=[raw]):
+            click.echo(str(path))
     if save_camera:
         lf.camera.save(save_camera)
 
 
-def _extract_sequence(raw, out, method, cam, pov_xy, patches, options, height, fit, bits,
-                      stereo, grid_views, view_step, combined, patch_map, save_camera, fps, crf):
+def _camera(opts):
+    """:func:`_camera_from_options`, an error from a camera file naming the file."""
+    try:
+        return _camera_from_options(opts)
+    except InputError as exc:
+        if opts["camera"] and str(opts["camera"]) not in str(exc):
+            raise InputError(f"camera file '{opts['camera']}': {exc}") from None
+        raise
+
+
+def _gain(image, exposure: str) -> float:
+    """The exposure gain of ``--exposure`` for this raw (one for all its views / frames)."""
+    from holo2d.preprocess import DIM, WHITE_PERCENTILE, exposure_gain, white_point
+    if exposure == "raw":
+        log.info("exposure: raw values kept (--exposure raw)")
+        return 1.0
+    gain = exposure_gain(image)
+    wp = white_point(image)
+    if gain == 1.0:
+        log.info("exposure: raw values kept (white point %.3f of full scale, at least %g)",
+                 wp, DIM)
+    else:
+        log.info("exposure: the raw uses %.1f %% of its range: scaled by %.2f to its white "
+                 "point (%gth percentile, %.4f of full scale), the same for every view and "
+                 "frame; --exposure raw keeps absolute values", 100 * wp, gain,
+                 WHITE_PERCENTILE, wp)
+    return gain
+
+
+def _choose_method(lf, method, optics: str) -> str:
+    """The method to run: the user's, or the default of the raw's (detected) optics."""
+    from holo2d.render.plenoptic1 import P1_THRESHOLD, detect_optics
+    if optics == "auto":
+        kind, score = detect_optics(lf)
+        log.info("optics: plenoptic %s detected (micro-image dissimilarity %.3f; below %g is "
+                 "plenoptic 1.0); --optics p1|p2 overrides", "1.0" if kind == "p1" else "2.0",
+                 score, P1_THRESHOLD)
+    else:
+        kind = optics
+        log.info("optics: plenoptic %s (--optics %s)", "1.0" if kind == "p1" else "2.0", optics)
+    if method is None:
+        method = "refocus" if kind == "p1" else DEFAULT
+        why = ("shift-and-add of the sub-aperture views, refocused on the main subject"
+               if kind == "p1" else "all in focus")
+        log.info("method: %s (%s; --method overrides)", method, why)
+    else:
+        log.info("method: %s (--method)", method)
+    return method
+
+
+def _single_outputs(raw, out: Path, views, patches, side_by_side, anaglyph, patch_map,
+                    overwrite) -> dict:
+    """Every path a single-image extraction will write, checked before any work.
+
+    Returns ``{"views": [((tag, pov, patch), path), ...], "sbs": path,
+    "anaglyph": path}``; an existing one is refused unless ``overwrite``.
+    """
+    from holo2d.io import check_output_path, check_new, tagged_path
+    from holo2d.output import patch_map_paths
+
+    check_output_path(out, [raw])
+    items = []
+    for v_tag, v_pov in views:
+        for p in (patches or [None]):
+            tag = v_tag
+            if patches is not None and len(patches) > 1:
+                tag = "_".join(t for t in (tag, f"M{p:g}") if t)
+            items.append(((v_tag, v_pov, p), tagged_path(out, tag)))
+    res = {"views": items}
+    paths = [path for _, path in items]
+    if side_by_side:
+        res["sbs"] = tagged_path(out, "sbs")
+        paths.append(res["sbs"])
+    if anaglyph:
+        res["anaglyph"] = tagged_path(out, "anaglyph")
+        paths.append(res["anaglyph"])
+    if patch_map:
+        for pm in patch_map_paths(patch_map):
+            check_output_path(pm, [raw], suffixes=None)
+            paths.append(pm)
+    for path in paths:
+        check_new(path, overwrite)
+    return res
+
+
+def _extract_sequence(raw, out, method, optics, opts, pov_xy, patches, options, height, fit,
+                      bits, stereo, grid_views, view_step, combined, patch_map, save_camera,
+                      fps, crf, exposure, flip, overwrite):
     """``extract`` on a video or frame sequence (:func:`holo2d.sequence.extract_sequence`)."""
     from holo2d import api
-    from holo2d.sequence import extract_sequence, work_folder
+    from holo2d.sequence import extract_sequence, frame_source, is_video, work_folder
 
     if patches is not None and len(patches) > 1:
         raise InputError("a --patch range gives several images per frame; give one M for a "
@@ -231,17 +350,38 @@ def _extract_sequence(raw, out, method, cam, pov_xy, patches, options, height, f
     if patch_map:
         raise InputError("--patch-map works on single images; extract one frame to see its map")
     views = api.view_povs(stereo, grid_views, view_step, pov_xy)
-    try:
-        res = extract_sequence(raw, out, cam, method, views=views,
-                               patch=None if patches is None else patches[0], height=height,
-                               fit=fit, bits=bits, fps=fps, crf=crf, **options)
-    except KeyboardInterrupt:
-        work = work_folder(out)
-        if work.is_dir():
-            n = len(list(work.glob("*.png"))) // len(views)
-            click.echo(f"holo2d: stopped; {n} extracted frame(s) kept in '{work}': give the "
-                       "same command to resume", err=True)
-        sys.exit(130)
+    from holo2d.io import tagged_path
+    dests = [tagged_path(out, tag) for tag, _ in views] if is_video(out) else [out]
+    existing = [d for d in dests if d.exists() and not (d.is_dir() and not any(d.iterdir()))]
+    if existing and not overwrite:
+        from holo2d.io import check_new
+        check_new(existing[0], overwrite)
+    cam = _camera(opts)
+    first = next(iter(frame_source(raw).frames()), None)
+    gain = 1.0 if first is None else _gain(first, exposure)
+    if method is None:
+        if first is None:
+            method = DEFAULT
+        else:
+            method = _choose_method(api.prepare(first, cam), None, optics)
+    render_options = dict(options)
+    if gain != 1.0:
+        render_options["exposure"] = gain
+    if flip is not None:
+        render_options["flip"] = flip
+    with _set_aside(existing) as aside:
+        try:
+            res = extract_sequence(raw, out, cam, method, views=views,
+                                   patch=None if patches is None else patches[0], height=height,
+                                   fit=fit, bits=bits, fps=fps, crf=crf, **render_options)
+        except KeyboardInterrupt:
+            aside.restore()
+            work = work_folder(out)
+            if work.is_dir():
+                n = len(list(work.glob("*.png"))) // len(views)
+                click.echo(f"holo2d: stopped; {n} extracted frame(s) kept in '{work}': give the "
+                           "same command to resume", err=True)
+            sys.exit(130)
     if res.already_done:
         log.info("%d frames were already extracted; %d more now", res.already_done, res.written)
     for path in res.outputs:
@@ -250,14 +390,39 @@ def _extract_sequence(raw, out, method, cam, pov_xy, patches, options, height, f
         res.camera.save(save_camera)
 
 
-def write_patch_map(path: Path, pmap: np.ndarray, inputs=()) -> None:
-    """Write a patch-size map as .npy and as a viewable 8-bit PNG beside it."""
-    import io as _io
+class _Aside:
+    def __init__(self, moved):
+        self.moved = moved     # [(original, temporary)]
 
-    from holo2d.io import atomic_write, write_image
-    buf = _io.BytesIO()
-    np.save(buf, np.asarray(pmap, dtype=np.float32))
-    atomic_write(path, buf.getvalue())
-    lo, hi = float(np.nanmin(pmap)), float(np.nanmax(pmap))
-    vis = (np.asarray(pmap, np.float64) - lo) / (hi - lo) if hi > lo else np.zeros_like(pmap)
-    write_image(path.with_suffix(".png"), np.nan_to_num(vis), bits=8, inputs=inputs)
+    def restore(self):
+        for orig, tmp in self.moved:
+            if not orig.exists():
+                os.replace(tmp, orig)
+        self.moved = []
+
+
+@contextlib.contextmanager
+def _set_aside(paths):
+    """Move existing outputs (``--overwrite``) aside; remove them on success, restore on error."""
+    import shutil
+    import tempfile
+
+    moved = []
+    for p in paths:
+        tmp = Path(tempfile.mkdtemp(prefix=f".{p.name}.old-", dir=p.parent))
+        os.replace(p, tmp / p.name)
+        moved.append((p, tmp / p.name))
+    aside = _Aside(moved)
+    try:
+        yield aside
+    except BaseException:
+        aside.restore()
+        for _, tmp in moved:
+            shutil.rmtree(tmp.parent, ignore_errors=True)
+        raise
+    for orig, tmp in aside.moved:
+        if tmp.is_dir():
+            shutil.rmtree(tmp)
+        else:
+            tmp.unlink(missing_ok=True)
+        shutil.rmtree(tmp.parent, ignore_errors=True)

@@ -13,11 +13,14 @@ import numpy as np
 from holo2d.camera import Camera, LightField, light_field
 from holo2d.errors import InputError
 from holo2d.io import read_image, to_float
+from holo2d.methods import DEFAULT
 from holo2d.methods import get as get_method
-from holo2d.output import condition
+from holo2d.output import condition, mirror
 from holo2d.preprocess import preprocess
 
-__all__ = ["read", "prepare", "extract", "render", "Extraction", "view_povs", "detect_camera"]
+__all__ = ["read", "prepare", "extract", "render", "check_options", "Extraction", "view_povs",
+           "detect_camera", "anaglyph", "zero_parallax_shift", "uncertainty_warning",
+           "warn_if_uncertain", "UNCERTAIN"]
 
 log = logging.getLogger("holo2d")
 
@@ -61,60 +64,46 @@ def prepare(image, camera: Camera | None = None) -> LightField:
 UNCERTAIN = 0.9
 
 
+def uncertainty_warning(camera: Camera, confidence: float) -> str | None:
+    """The warning for a detected grid of ``confidence`` below :data:`UNCERTAIN`, else None.
+
+    The one rule ``holo2d extract`` and ``holo2d calibrate`` both apply
+    (:func:`warn_if_uncertain`).
+    """
+    if confidence >= UNCERTAIN:
+        return None
+    return (f"warning: the detected micro-lens grid is uncertain (confidence {confidence:.2f}): "
+            f"pitch {camera.pitch_x:.3f} x {camera.pitch_y:.3f} px, {camera.grid}, "
+            f"{'inverted' if camera.inverted else 'upright'}; check it with "
+            "'holo2d calibrate RAW --json' or give --pitch / --camera")
+
+
+def warn_if_uncertain(result) -> None:
+    """Log :func:`uncertainty_warning` of a calibration result (``.camera``, ``.confidence``)."""
+    text = uncertainty_warning(result.camera, result.confidence)
+    if text is not None:
+        log.warning("%s", text)
+
+
 def detect_camera(image: np.ndarray) -> Camera:
     """The micro-lens grid of ``image`` by :func:`holo2d.calibrate.calibrate`, logged.
 
     A detection whose confidence is below :data:`UNCERTAIN` is reported as a
-    warning that names the grid found and how to check or override it.
+    warning that names the grid found and how to check or override it
+    (:func:`warn_if_uncertain`).
     """
     from holo2d.calibrate import calibrate
 
     cal = calibrate(image)
-    cam = cal.camera
-    log.info("detected camera: %s (confidence %.2f)", cam.to_dict(), cal.confidence)
-    if cal.confidence < UNCERTAIN:
-        log.warning("warning: the detected micro-lens grid is uncertain (confidence %.2f): pitch "
-                    "%.3f x %.3f px, %s, %s; check it with 'holo2d calibrate RAW --json' or give "
-                    "--pitch / --camera", cal.confidence, cam.pitch_x, cam.pitch_y, cam.grid,
-                    "inverted" if cam.inverted else "upright")
-    return cam
+    log.info("detected camera: %s (confidence %.2f)", cal.camera.to_dict(), cal.confidence)
+    warn_if_uncertain(cal)
+    return cal.camera
 
 
-@dataclass
-class Extraction:
-    """An extracted 2D image and what the method reports with it."""
+def check_options(method: str, patch=None, **options) -> dict:
+    """The parameters ``method`` is called with; InputError for a missing or foreign one.
 
-    image: np.ndarray
-    method: str
-    pov: tuple
-    patch: float | None = None
-    patch_map: np.ndarray | None = None
-    extras: dict = field(default_factory=dict)
-
-
-def render(lf: LightField, method: str = "dapbe", *, pov=(0.0, 0.0), patch=None,
-           height: int | None = 1080, fit: str = "crop", patch_map: bool = False,
-           **options) -> Extraction:
-    """Run one method on a 4D view and condition the result (SPEC §6).
-
-    Parameters
-    ----------
-    lf : LightField
-    method : str
-        A registered method name (:func:`holo2d.methods.names`).
-    pov : (x, y)
-        Point of view in micro-image samples.
-    patch : float, optional
-        Patch size for methods that take one (``sspe``, ``sspbe``).
-    height : int or None
-        Output height (1080 = the thesis's test condition); None keeps the
-        method's own resolution.
-    fit : {'crop', 'pad', 'none'}
-        How to meet the holoscopic image's aspect (thesis §5.1.2).
-    patch_map : bool
-        Also return the method's patch-size (depth) map where it has one.
-    **options
-        Method parameters (``aperture``, ``views``, ``drift``, ...).
+    Cheap (no image needed): the command line calls it before reading anything.
     """
     m = get_method(method)
     params = dict(options)
@@ -132,6 +121,55 @@ def render(lf: LightField, method: str = "dapbe", *, pov=(0.0, 0.0), patch=None,
             if key not in accepted:
                 raise InputError(f"method '{method}' does not take the option '{key}'; "
                                  f"drop it or choose a method that does")
+    return params
+
+
+@dataclass
+class Extraction:
+    """An extracted 2D image and what the method reports with it."""
+
+    image: np.ndarray
+    method: str
+    pov: tuple
+    patch: float | None = None
+    patch_map: np.ndarray | None = None
+    extras: dict = field(default_factory=dict)
+
+
+def render(lf: LightField, method: str = DEFAULT, *, pov=(0.0, 0.0), patch=None,
+           height: int | None = None, fit: str = "crop", patch_map: bool = False,
+           exposure: float = 1.0, flip: str | None = None, **options) -> Extraction:
+    """Run one method on a 4D view and condition the result (SPEC §6).
+
+    Parameters
+    ----------
+    lf : LightField
+    method : str
+        A registered method name (:func:`holo2d.methods.names`).
+    pov : (x, y)
+        Point of view in micro-image samples.
+    patch : float, optional
+        Patch size for methods that take one (``sspe``, ``sspbe``).
+    height : int or None
+        Output height (1080 = the thesis's test condition).  None (default):
+        the method's own (native) resolution, but never taller than the
+        pre-processed raw.
+    fit : {'crop', 'pad', 'none'}
+        How to meet the holoscopic image's aspect (thesis §5.1.2).
+    patch_map : bool
+        Also return the method's patch-size (depth) map where it has one.
+    exposure : float
+        Gain applied to the extraction before clipping to [0, 1]
+        (:func:`holo2d.preprocess.exposure_gain` gives the automatic one);
+        1 keeps absolute values.
+    flip : {None, 'h', 'v'}
+        Mirror the output left-right (``'h'``) or top-bottom (``'v'``), for
+        mirrored captures.
+    **options
+        Method parameters (``aperture``, ``views``, ``drift``, ...).
+    """
+    m = get_method(method)
+    params = check_options(method, patch, **options)
     pov = (float(pov[0]), float(pov[1]))
     pmap = None
     if m.has_patch_map and patch_map:
@@ -140,12 +178,19 @@ def render(lf: LightField, method: str = "dapbe", *, pov=(0.0, 0.0), patch=None,
     else:
         image = m.func(lf, pov=pov, out_height=height, **params)
     x0, y0, x1, y1 = lf.extent
+    if height is None and image.shape[0] > lf.shape[0]:
+        height = int(lf.shape[0])      # native, but never taller than the raw
     image = condition(image, height, (x1 - x0) / (y1 - y0), fit)
+    if exposure != 1.0:
+        image = np.clip(image * np.float32(exposure), 0.0, 1.0)
+    if flip is not None:
+        image = mirror(image, flip)
+        pmap = None if pmap is None else mirror(pmap, flip)
     return Extraction(image=image, method=method, pov=pov, patch=patch, patch_map=pmap)
 
 
-def extract(image, camera: Camera | None = None, method: str = "dapbe", *,
-            pov=(0.0, 0.0), patch=None, height: int | None = 1080, fit: str = "crop",
+def extract(image, camera: Camera | None = None, method: str = DEFAULT, *,
+            pov=(0.0, 0.0), patch=None, height: int | None = None, fit: str = "crop",
             **options) -> np.ndarray:
     """Extract a 2D image from a holoscopic image, in one call.
 
@@ -201,11 +246,84 @@ def view_povs(stereo: float | None = None, views: tuple[int, int] | None = None,
     return [("", (px, py))]
 
 
-def anaglyph(left: np.ndarray, right: np.ndarray) -> np.ndarray:
-    """Red-cyan anaglyph: red from the left view, green and blue from the right."""
+def _gray(a: np.ndarray) -> np.ndarray:
+    return a.mean(-1) if a.ndim == 3 else a
+
+
+def zero_parallax_shift(left: np.ndarray, right: np.ndarray, max_fraction: float = 0.15,
+                        block: int = 16) -> int:
+    """The median horizontal disparity between two views, in pixels.
+
+    Block matching: the views are cut into ``block`` x ``block`` tiles
+    (after a box downscale to at most 512 columns); for each textured tile
+    the shift ``d`` minimising the mean absolute difference between
+    ``left[y, x]`` and ``right[y, x - d]``, ``|d|`` up to ``max_fraction`` of
+    the width, is refined by a parabola; the median over tiles is returned
+    (rounded, at full resolution).  A point at column ``x`` of the left view
+    lies at ``x - d`` in the right one.
+    """
+    a, b = _gray(np.asarray(left, np.float32)), _gray(np.asarray(right, np.float32))
+    f = max(1, int(np.ceil(a.shape[1] / 512)))
+    if f > 1:
+        h, w = (a.shape[0] // f) * f, (a.shape[1] // f) * f
+        a = a[:h, :w].reshape(h // f, f, w // f, f).mean((1, 3))
+        b = b[:h, :w].reshape(h // f, f, w // f, f).mean((1, 3))
+    h, w = a.shape
+    bs = max(4, min(block, h // 2, w // 4))
+    reach = max(1, int(max_fraction * w))
+    ny, nx = h // bs, w // bs
+    if ny < 1 or nx < 1:
+        return 0
+    cost = np.full((2 * reach + 1, ny, nx), np.inf)
+    for i, d in enumerate(range(-reach, reach + 1)):
+        diff = np.full((h, w), np.nan, np.float32)
+        if d >= 0:
+            diff[:, d:] = np.abs(a[:, d:] - b[:, :w - d])
+        else:
+            diff[:, :w + d] = np.abs(a[:, :w + d] - b[:, -d:])
+        tiles = diff[:ny * bs, :nx * bs].reshape(ny, bs, nx, bs)
+        n = np.isfinite(tiles).sum((1, 3))
+        c = np.nansum(tiles, axis=(1, 3)) / np.maximum(n, 1)
+        cost[i] = np.where(n >= bs * bs / 2, c, np.inf)
+    texture = a[:ny * bs, :nx * bs].reshape(ny, bs, nx, bs).std((1, 3))
+    use = (texture > 0.25 * np.median(texture) + 1e-6) & np.isfinite(cost).any(0)
+    if not use.any():
+        return 0
+    best = np.argmin(cost, axis=0)
+    ds = []
+    for y, x in zip(*np.nonzero(use)):
+        i = best[y, x]
+        d = float(i - reach)
+        if 0 < i < 2 * reach and np.isfinite(cost[i - 1:i + 2, y, x]).all():
+            c0, c1, c2 = cost[i - 1:i + 2, y, x]
+            den = c0 - 2 * c1 + c2
+            if den > 0:
+                d += 0.5 * (c0 - c2) / den
+        ds.append(d)
+    return int(round(float(np.median(ds)) * f))
+
+
+def anaglyph(left: np.ndarray, right: np.ndarray, zero_parallax: bool = True) -> np.ndarray:
+    """Red-cyan anaglyph: red from the left view, green and blue from the right.
+
+    With ``zero_parallax`` (default) the views are first shifted against each
+    other by their median horizontal disparity (:func:`zero_parallax_shift`)
+    so that the main subject lies in the screen plane, the comfortable
+    setting; the columns that only one view covers are cut, so the anaglyph
+    is narrower by ``|d|``.  ``zero_parallax=False`` overlays the views as
+    they are.
+    """
     def rgb(a):
         return np.repeat(a[..., None], 3, axis=2) if a.ndim == 2 else a
     left, right = rgb(left), rgb(right)
+    if zero_parallax:
+        d = zero_parallax_shift(left, right)
+        w = left.shape[1]
+        if 0 < abs(d) < w:
+            log.info("anaglyph: views shifted by %d px (%.1f %% of the width) to put the main "
+                     "subject at zero parallax; --no-zero-parallax keeps them as they are",
+                     d, 100.0 * d / w)
+            left, right = (left[:, d:], right[:, :w - d]) if d > 0 else (left[:, :w + d], right[:, -d:])
     out = right.copy()
     out[..., 0] = left[..., 0]
     return out

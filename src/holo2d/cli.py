@@ -88,7 +88,8 @@ def main(argv=None):
         sys.exit(1)
     except click.UsageError as exc:
         cmd = exc.ctx.command_path if exc.ctx is not None else "holo2d"
-        click.echo(f"holo2d: error: {exc.format_message()}; see '{cmd} --help'", err=True)
+        click.echo(f"holo2d: error: {exc.format_message().rstrip('.')}; see '{cmd} --help'",
+                   err=True)
         sys.exit(2)
     except click.ClickException as exc:
         click.echo(f"holo2d: error: {exc.format_message()}", err=True)

@@ -29,7 +29,8 @@ PNG_LEVEL = 4
 PNG_STRATEGY = 3
 
 __all__ = ["read_image", "write_image", "read_sequence", "sequence_paths",
-           "atomic_write", "atomic_path", "check_output_path", "tagged_path", "refuse_existing", "to_float", "read_text"]
+           "atomic_write", "atomic_path", "check_output_path", "tagged_path", "refuse_existing", "check_new", "to_float", "read_text",
+           "quantise", "encode_image"]
 
 
 def to_float(array) -> np.ndarray:
@@ -177,9 +178,20 @@ def tagged_path(path, tag: str) -> Path:
 
 
 def refuse_existing(path) -> None:
-    """Raise the one-line error for an output that exists (holo2d never overwrites)."""
-    raise InputError(f"'{path}' already exists; holo2d does not overwrite it: "
-                     "choose a new output name or remove it")
+    """Raise the one-line error for an output that exists (replaced only with ``--overwrite``)."""
+    raise InputError(f"'{path}' already exists; holo2d does not overwrite it unless told: "
+                     "give --overwrite (-y) to replace it, or choose another output name")
+
+
+def check_new(path, overwrite: bool = False) -> None:
+    """The one overwrite rule of every output: an existing ``path`` is refused unless ``overwrite``.
+
+    An empty folder counts as absent (a folder made for a sequence's frames).
+    """
+    path = Path(path)
+    if overwrite or not path.exists() or (path.is_dir() and not any(path.iterdir())):
+        return
+    refuse_existing(path)
 
 
 @contextlib.contextmanager
@@ -217,7 +229,7 @@ def atomic_write(path, data: bytes) -> None:
         os.fsync(fh.fileno())
 
 
-def _quantise(image: np.ndarray, bits: int) -> np.ndarray:
+def quantise(image: np.ndarray, bits: int) -> np.ndarray:
     """Round a [0, 1] image to 8- or 16-bit levels (values outside are clipped).
 
     The arithmetic runs in place on one float32 copy: exact for every level of
@@ -237,6 +249,9 @@ def _quantise(image: np.ndarray, bits: int) -> np.ndarray:
     return scaled.astype(np.uint8 if bits == 8 else np.uint16)
 
 
+_quantise = quantise   # the old private name, still imported by holo2d.video
+
+
 def encode_image(image, suffix: str, bits: int = 8) -> bytes:
     """Encode an image (float [0, 1] or uint8/uint16) as PNG, TIFF or BMP bytes."""
     suffix = suffix.lower()
@@ -244,7 +259,7 @@ def encode_image(image, suffix: str, bits: int = 8) -> bytes:
         raise InputError(f"bit depth {bits} is not supported; use 8 or 16")
     if suffix == ".bmp" and bits != 8:
         raise InputError("BMP holds 8 bits per channel only; use PNG or TIFF for 16 bits")
-    q = _quantise(image, bits)
+    q = quantise(image, bits)
     if suffix == ".png":
         import imagecodecs
         return imagecodecs.png_encode(q, level=PNG_LEVEL, strategy=PNG_STRATEGY)

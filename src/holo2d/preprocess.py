@@ -8,7 +8,8 @@ import numpy as np
 from holo2d.camera import Camera
 from holo2d.errors import InputError
 
-__all__ = ["crop", "rotate180", "preprocess", "complete_window"]
+__all__ = ["crop", "rotate180", "preprocess", "complete_window", "white_point", "exposure_gain",
+           "WHITE_PERCENTILE", "DIM"]
 
 
 def crop(image: np.ndarray, window) -> np.ndarray:
@@ -77,3 +78,33 @@ def complete_window(camera: Camera, shape) -> Camera:
         new_crop = (up + y0, down + inner[0] - y1, left + x0, right + inner[1] - x1)
     return camera.replace(crop=new_crop, offset_x=camera.offset_x - x0,
                           offset_y=camera.offset_y - y0)
+
+
+#: the robust white point of a raw: this percentile of its values
+WHITE_PERCENTILE = 99.9
+#: a raw whose white point is below this fraction of full scale is "dim" and scaled up
+DIM = 0.5
+
+
+def white_point(image: np.ndarray, percentile: float = WHITE_PERCENTILE) -> float:
+    """The robust white point of a raw: a high percentile of its values (all channels).
+
+    The brightest 0.1 % (hot pixels, specular highlights) do not set it.
+    """
+    a = np.asarray(image)
+    step = max(1, a.size // 4_000_000)      # a subsample is as good for a percentile
+    return float(np.percentile(a.reshape(-1)[::step], percentile))
+
+
+def exposure_gain(image: np.ndarray, dim: float = DIM) -> float:
+    """The gain that scales a dim raw to its white point; 1 for a raw that uses its range.
+
+    ``g = 1 / white_point(image)`` when the white point is below ``dim`` of
+    full scale (a 12-bit sensor in a 16-bit file, an under-exposed capture),
+    else 1.  One gain serves every view and frame of a shot: compute it once
+    (on the raw, or the first frame) and pass it to every extraction.
+    """
+    wp = white_point(image)
+    if wp <= 0.0 or wp >= dim:
+        return 1.0
+    return 1.0 / wp

@@ -1,7 +1,6 @@
 """``holo2d synth``: render a named synthetic scene and its ground truth to a folder."""
 from __future__ import annotations
 
-import io as _io
 import json
 import logging
 import math
@@ -14,6 +13,7 @@ from holo2d._cli_common import common_options
 from holo2d.camera import GRIDS, Camera
 from holo2d.errors import InputError
 from holo2d.io import atomic_write, write_image
+from holo2d.output import write_patch_map
 from holo2d.synth.scenes import SCENES
 from holo2d.synth.synthetic import DEFAULT_MICRO_IMAGES, DEFAULT_PITCH, synthesize
 
@@ -59,20 +59,6 @@ def _scene_options(items):
         except json.JSONDecodeError:
             out[key.strip()] = value
     return out
-
-
-def _patch_map_png(pix: np.ndarray) -> np.ndarray:
-    """A viewable colour image of a patch-size map (viridis, min..max of the map)."""
-    finite = np.isfinite(pix)
-    lo, hi = (float(pix[finite].min()), float(pix[finite].max())) if finite.any() else (0.0, 1.0)
-    t = np.where(finite, (pix - lo) / (hi - lo) if hi > lo else 0.5, 0.0)
-    try:
-        from matplotlib import colormaps
-        rgb = colormaps["viridis"](t)[..., :3]
-    except Exception:  # pragma: no cover - matplotlib missing: gray
-        rgb = np.repeat(t[..., None], 3, axis=2)
-    rgb[~finite] = 0.0
-    return rgb.astype(np.float32)
 
 
 @click.command("synth", epilog="""\b
@@ -186,10 +172,7 @@ def synth_command(scene, out, list_scenes, pitch, grid, inverted, rotation, offs
 
     write_image(out_dir / "raw.png", syn.raw, bits=16)
     write_image(out_dir / "gt.png", gt, bits=16)
-    buf = _io.BytesIO()
-    np.save(buf, pm)
-    atomic_write(out_dir / "patch_map.npy", buf.getvalue())
-    write_image(out_dir / "patch_map.png", _patch_map_png(pix))
+    write_patch_map(out_dir / "patch_map.png", pm, pix.shape, picture=pix)
     syn.camera.save(out_dir / "camera.toml")
     meta = dict(syn.metadata)
     meta["pov"] = list(pov_xy)
@@ -200,7 +183,7 @@ def synth_command(scene, out, list_scenes, pitch, grid, inverted, rotation, offs
                    "content": "all-in-focus ground truth over the extent of the complete micro-images"},
         "patch_map.npy": {"shape": list(pm.shape), "content": "patch size M per complete micro-image [l, k]"},
         "patch_map.png": {"shape": list(pix.shape), "range": [float(np.nanmin(pix)), float(np.nanmax(pix))],
-                          "content": "per-pixel patch size, viridis from min to max"},
+                          "content": "per-pixel patch size, viridis from min to max, scale bar at the bottom"},
         "camera.toml": {"content": "the true camera (SPEC §2)"},
     }
     atomic_write(out_dir / "scene.json", (json.dumps(meta, indent=2) + "\n").encode())

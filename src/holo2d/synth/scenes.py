@@ -25,14 +25,14 @@ import numpy as np
 from holo2d.errors import InputError
 from holo2d.synth.scene import Layer, Scene
 
-__all__ = ["SCENES", "SceneBuilder", "scene_names", "build_scene"]
+__all__ = ["SCENES", "SceneBuilder", "scene_names", "build_scene", "sample_image"]
 
 MAX_TEXELS = 3072  # longest texture side; larger planes use texels of several X pixels
 
 
 # --------------------------------------------------------------- helpers
 @functools.lru_cache(maxsize=None)
-def _sample(name: str) -> np.ndarray:
+def sample_image(name: str) -> np.ndarray:
     """A scikit-image sample image as float32 [0, 1] (bundled, never downloaded)."""
     import skimage.data
 
@@ -216,7 +216,7 @@ def plane(shape, mu, *, seed=0, gray=False, margin=0.0, patch_size=None, image="
     if m <= 0:
         raise InputError(f"patch size must be positive, got {patch_size!r}")
     cv = _Canvas.make(shape, mu, m, margin, gray)
-    return Scene((cv.layer(cv.fit(_sample(image)), m, name=image),), "plane",
+    return Scene((cv.layer(cv.fit(sample_image(image)), m, name=image),), "plane",
                  plane.__doc__.splitlines()[0], {"image": image})
 
 
@@ -224,13 +224,13 @@ def three_planes(shape, mu, *, seed=0, gray=False, margin=0.0, patch_sizes=None)
     """Three textured planes with occlusions: a horse in front of a card in front of coffee."""
     m1, m2, m3 = _ms(mu, (0.36, 0.26, 0.17), patch_sizes)
     cv = _Canvas.make(shape, mu, m3, margin, gray)
-    horse = ~(_sample("horse") > 0.5)
+    horse = ~(sample_image("horse") > 0.5)
     layers = (
-        cv.layer(cv.fit(_sample("immunohistochemistry")), m1,
+        cv.layer(cv.fit(sample_image("immunohistochemistry")), m1,
                  cv.silhouette(horse, 0.42, 0.36, 0.98, 0.96), "immunohistochemistry in horse silhouette"),
-        cv.layer(cv.fit(_sample("astronaut")), m2,
+        cv.layer(cv.fit(sample_image("astronaut")), m2,
                  cv.rectangle(0.06, 0.08, 0.62, 0.62, radius=0.05 * min(shape)), "astronaut in rounded rectangle"),
-        cv.layer(cv.fit(_sample("coffee")), m3, None, "coffee"),
+        cv.layer(cv.fit(sample_image("coffee")), m3, None, "coffee"),
     )
     return Scene(layers, "three_planes", three_planes.__doc__.splitlines()[0], {})
 
@@ -247,7 +247,7 @@ def slanted(shape, mu, *, seed=0, gray=False, margin=0.0, m_range=None):
     u, v = cv.grid()
     ramp = 0.8 * np.clip(u, -0.1, 1.05) + 0.2 * np.clip(v, -0.1, 1.05)
     mmap = (lo + (hi - lo) * ramp).astype(np.float32)
-    return Scene((cv.layer(cv.fit(_sample("chelsea")), mmap, None, "chelsea on a slanted surface"),),
+    return Scene((cv.layer(cv.fit(sample_image("chelsea")), mmap, None, "chelsea on a slanted surface"),),
                  "slanted", slanted.__doc__.splitlines()[0], {"m_range": [lo, hi]})
 
 
@@ -265,7 +265,7 @@ def smooth(shape, mu, *, seed=0, gray=False, margin=0.0, patch_sizes=None):
     r = 0.26 * min(h, w)
     layers = (
         cv.layer(cv.colour(disc), m1, cv.ellipse(0.68, 0.64, r, r), "flat disc"),
-        cv.layer(cv.fit(_sample("camera")), m2, cv.rectangle(0.08, 0.1, 0.5, 0.48), "camera card"),
+        cv.layer(cv.fit(sample_image("camera")), m2, cv.rectangle(0.08, 0.1, 0.5, 0.48), "camera card"),
         cv.layer(cv.colour(sky), m3, None, "smooth gradient"),
     )
     return Scene(layers, "smooth", smooth.__doc__.splitlines()[0], {})
@@ -288,7 +288,7 @@ def periodic(shape, mu, *, seed=0, gray=False, margin=0.0, patch_sizes=None, per
     layers = (
         cv.layer(cv.colour(front.astype(np.float32)), m1, cv.rectangle(0.52, 0.12, 0.92, 0.55),
                  f"stripes, {period - 1:g} samples"),
-        cv.layer(cv.fit(_sample("brick")), m2, cv.rectangle(0.08, 0.5, 0.7, 0.9), "bricks"),
+        cv.layer(cv.fit(sample_image("brick")), m2, cv.rectangle(0.08, 0.5, 0.7, 0.9), "bricks"),
         cv.layer(cv.colour(back.astype(np.float32)), m3, None, f"grating, {period:g} samples"),
     )
     return Scene(layers, "periodic", periodic.__doc__.splitlines()[0], {"period": period})
@@ -317,7 +317,7 @@ def random(shape, mu, *, seed=0, gray=False, margin=0.0, n_layers=None):
         img = _POOL[int(names[i])]
         r0, c0 = rng.uniform(0, 0.4, 2)
         box = (r0, r0 + rng.uniform(0.5, 1.0 - r0), c0, c0 + rng.uniform(0.5, 1.0 - c0))
-        tex = cv.fit(_sample(img), box=box, flip=bool(rng.integers(2)))
+        tex = cv.fit(sample_image(img), box=box, flip=bool(rng.integers(2)))
         if i == n - 1:
             layers.append(cv.layer(tex, ms[i], None, img))
             continue
