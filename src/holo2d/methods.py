@@ -36,7 +36,8 @@ class Method:
 REGISTRY: dict[str, Method] = {}
 
 #: modules that register methods when imported (in SPEC §5 order)
-_METHOD_MODULES = ("holo2d.render.texture", "holo2d.dapbe", "holo2d.render.depth", "holo2d.render.plenoptic1")
+_METHOD_MODULES = ("holo2d.render.texture", "holo2d.dapbe", "holo2d.render.depth",
+                  "holo2d.render.plenoptic1")
 _loaded = False
 
 
