@@ -280,12 +280,13 @@ def _gain(image, exposure: str) -> float:
 
 def _choose_method(lf, method, optics: str) -> str:
     """The method to run: the user's, or the default of the raw's (detected) optics."""
-    from holo2d.render.plenoptic1 import P1_THRESHOLD, detect_optics
+    from holo2d.render.plenoptic1 import P1_MAX_SAMPLES, P1_THRESHOLD, detect_optics
     if optics == "auto":
         kind, score = detect_optics(lf)
-        log.info("optics: plenoptic %s detected (micro-image dissimilarity %.3f; below %g is "
-                 "plenoptic 1.0); --optics p1|p2 overrides", "1.0" if kind == "p1" else "2.0",
-                 score, P1_THRESHOLD)
+        log.info("optics: plenoptic %s detected (micro-image dissimilarity %.3f, %d samples "
+                 "across; plenoptic 1.0 below %g and at most %d); --optics p1|p2 overrides",
+                 "1.0" if kind == "p1" else "2.0", score, max(lf.samples), P1_THRESHOLD,
+                 P1_MAX_SAMPLES)
     else:
         kind = optics
         log.info("optics: plenoptic %s (--optics %s)", "1.0" if kind == "p1" else "2.0", optics)

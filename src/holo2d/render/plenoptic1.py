@@ -20,13 +20,20 @@ from holo2d.camera import LightField
 from holo2d.errors import InputError
 from holo2d.methods import register
 
-__all__ = ["optics_score", "detect_optics", "P1_THRESHOLD", "sub_aperture_views",
+__all__ = ["optics_score", "detect_optics", "P1_THRESHOLD", "P1_MAX_SAMPLES", "sub_aperture_views",
            "estimate_shift", "refocus", "RefocusResult"]
 
 #: below this :func:`optics_score` a raw is taken as plenoptic 1.0.  Measured with the
 #: sources' geometry: lfm_guv 0.14; plenoptic 2.0 captures georgiev_253a 0.35,
 #: ii_gn 1.9, ii_girl 17, ii_ms 86, raytrix 130; synthetic plenoptic 2.0 scenes >= 19
 P1_THRESHOLD = 0.25
+
+#: and at most this many samples across a micro-image: plenoptic 1.0 cameras have few
+#: angular samples (light-field microscopes 10-20, Lytro about 10-14), plenoptic 2.0 ones
+#: many (raytrix_r42 30-35, ii_* 40-64, georgiev_253a 75).  A prior, not a measurement: a
+#: smooth plenoptic 2.0 scene can score low (a 1200 px crop of georgiev_253a: 0.18), since a
+#: light field with refocus shift a is one with patch size 1 / a (docs in the README)
+P1_MAX_SAMPLES = 24
 
 #: a view is "lit" (inside the pupil image) when its mean is at least this fraction of the brightest
 LIT = 0.5
@@ -64,9 +71,11 @@ def optics_score(lf: LightField) -> float:
 
 
 def detect_optics(lf: LightField) -> tuple[str, float]:
-    """``('p1' | 'p2', score)`` by :func:`optics_score` against :data:`P1_THRESHOLD`."""
+    """``('p1' | 'p2', score)``: plenoptic 1.0 when :func:`optics_score` is below
+    :data:`P1_THRESHOLD` and the micro-images are at most :data:`P1_MAX_SAMPLES` wide."""
     score = optics_score(lf)
-    return ("p1" if score < P1_THRESHOLD else "p2"), score
+    small = max(lf.samples) <= P1_MAX_SAMPLES
+    return ("p1" if score < P1_THRESHOLD and small else "p2"), score
 
 
 def sub_aperture_views(lf: LightField):
@@ -106,22 +115,28 @@ def _lit_views(lf: LightField, pov):
     return sel.astype(np.float32), du[iu], dv[iv]
 
 
-def _shift(img: np.ndarray, dy: float, dx: float) -> np.ndarray:
-    from scipy.ndimage import shift
-    s = (dy, dx) + (0,) * (img.ndim - 2)
-    return shift(img, s, order=1, mode="nearest", prefilter=False)
+def _axis_weights(n: int, shifts: np.ndarray):
+    """Bilinear taps of ``out[i] = in[i - s]`` (edge samples repeated), one row per shift."""
+    pos = np.clip(np.arange(n)[None, :] - shifts[:, None], 0, n - 1)
+    i0 = np.floor(pos).astype(np.intp)
+    i1 = np.minimum(i0 + 1, n - 1)
+    f = (pos - i0).astype(np.float32)
+    return i0, i1, f
 
 
 def _shift_add(sel, du, dv, alpha):
-    acc = np.zeros(sel.shape[1:], np.float64)
-    acc2 = np.zeros(sel.shape[1:], np.float64)
-    for img, u, v in zip(sel, du, dv):
-        s = _shift(img, alpha * v, alpha * u)
-        acc += s
-        acc2 += s * s
-    n = len(sel)
-    mean = acc / n
-    return mean, acc2 / n - mean * mean
+    """Mean and variance over the views of ``V_{u,v}`` moved by ``alpha * (u, v)``."""
+    n, h, w = sel.shape[:3]
+    y0, y1, fy = _axis_weights(h, alpha * np.asarray(dv, float))
+    x0, x1, fx = _axis_weights(w, alpha * np.asarray(du, float))
+    idx = np.arange(n)[:, None, None]
+    extra = (None,) * (sel.ndim - 3)
+    fy = fy[(slice(None), slice(None), None) + extra]
+    fx = fx[(slice(None), None, slice(None)) + extra]
+    top = sel[idx, y0[:, :, None], x0[:, None, :]] * (1 - fx) + sel[idx, y0[:, :, None], x1[:, None, :]] * fx
+    bot = sel[idx, y1[:, :, None], x0[:, None, :]] * (1 - fx) + sel[idx, y1[:, :, None], x1[:, None, :]] * fx
+    moved = top * (1 - fy) + bot * fy
+    return moved.mean(0, dtype=np.float64), moved.var(0, dtype=np.float64)
 
 
 def estimate_shift(lf: LightField, candidates=None, pov=(0.0, 0.0)) -> float:
