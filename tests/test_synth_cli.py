@@ -96,3 +96,16 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args):
     assert err.startswith("holo2d: error:") and "\n" not in err, err
     assert "Traceback" not in err
     assert not d.exists()
+
+
+def test_existing_files_are_replaced_only_with_overwrite(tmp_path, capsys):
+    out = tmp_path / "scene"
+    out.mkdir()
+    (out / "raw.png").write_bytes(b"old")
+    assert run(["plane", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"holo2d: error: '{out / 'raw.png'}' already exists; holo2d does not overwrite "
+                   "it unless told: give --overwrite (-y) to replace it, or choose another output name"]
+    assert (out / "raw.png").read_bytes() == b"old"
+    assert run(["plane", "-o", str(out), "-y"]) == 0
+    assert read_image(out / "raw.png").ndim == 3

@@ -12,7 +12,7 @@ import numpy as np
 from holo2d._cli_common import common_options
 from holo2d.camera import GRIDS, Camera
 from holo2d.errors import InputError
-from holo2d.io import atomic_write, write_image
+from holo2d.io import atomic_write, check_new, write_image
 from holo2d.output import write_patch_map
 from holo2d.synth.scenes import SCENES
 from holo2d.synth.synthetic import DEFAULT_MICRO_IMAGES, DEFAULT_PITCH, synthesize
@@ -96,10 +96,11 @@ Examples:
 @click.option("--gray", is_flag=True, help="Gray scene instead of RGB.")
 @click.option("--set", "scene_set", multiple=True, metavar="KEY=VALUE",
               help="A scene option, e.g. --set patch_size=8 (plane) or --set m_range=[6,13] (slanted).")
+@click.option("-y", "--overwrite", is_flag=True, help="Replace the files of an earlier run in DIR.")
 @common_options
 def synth_command(scene, out, list_scenes, pitch, grid, inverted, rotation, offset, shape, micro_images,
                   border, noise, poisson, bayer, vignetting, aperture, defocus, focus, supersample, seed,
-                  pov, gt_height, gray, scene_set):
+                  pov, gt_height, gray, scene_set, overwrite):
     """Render a synthetic holoscopic SCENE with its ground truth into DIR.
 
     Writes raw.png (16-bit raw image), gt.png (all-in-focus ground truth at
@@ -161,6 +162,8 @@ def synth_command(scene, out, list_scenes, pitch, grid, inverted, rotation, offs
     out_dir = Path(out)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"cannot write to '{out_dir}': it is a file, not a folder")
+    for name in FILES:      # the one overwrite rule (holo2d.io.check_new)
+        check_new(out_dir / name, overwrite)
 
     syn = synthesize(scene, camera=camera, **options)
     out_dir.mkdir(parents=True, exist_ok=True)
