@@ -62,7 +62,7 @@ def main():
                      offset_y=src["offset_y"], rotation=src["rotation_deg"], inverted=src["inverted"])
         raw = holo2d.read(REAL / src["file"])
         lf = holo2d.prepare(raw, cam)
-        res = holo2d.dapbe(lf, out_height=HEIGHT, return_intermediates=True)
+        res = holo2d.dapbe.dapbe(lf, out_height=HEIGHT, return_intermediates=True)
         crop = raw[1100:1100 + 450, 900:900 + 400]
         m, best, cells = row("georgiev", lf, crop, res, range(6, 17), "")
         lines += ["## Real Plenoptic 2.0 capture `georgiev_253a`", "",
@@ -76,7 +76,7 @@ def main():
     s = synthesize("three_planes", camera=Camera(pitch_x=36), micro_images=(24, 18))
     lf = holo2d.prepare(s.raw, s.camera)
     h = 288
-    res = holo2d.dapbe(lf, out_height=h, return_intermediates=True)
+    res = holo2d.dapbe.dapbe(lf, out_height=h, return_intermediates=True)
     gt = s.gt(out_height=h)
     scores = {m: psnr(sspbe(lf, patch=m, out_height=h), gt) for m in np.arange(5, 15, 0.5)}
     m_best = max(scores, key=scores.get)

@@ -12,7 +12,6 @@ Quick start
 >>> img = holo2d.extract(raw, holo2d.Camera(pitch_x=75, inverted=True))  # doctest: +SKIP
 """
 from holo2d.api import extract, prepare, read, render
-from holo2d.dapbe import dapbe  # the function shadows the module name on purpose
 from holo2d.camera import Camera, LightField, light_field
 from holo2d.errors import InputError
 from holo2d.io import read_image, read_sequence, write_image
@@ -20,11 +19,17 @@ from holo2d.io import read_image, read_sequence, write_image
 __version__ = "0.1.0"
 
 __all__ = ["Camera", "LightField", "light_field", "read", "read_image", "read_sequence",
-           "write_image", "prepare", "render", "extract", "InputError", "dapbe",
+           "write_image", "prepare", "render", "extract", "InputError", "rpbe", "dapbe",
            "calibrate", "methods", "extract_sequence"]
 
 
 def __getattr__(name):  # lazy: heavy or optional parts load on first use
+    if name == "rpbe":  # the default all-in-focus method (a function)
+        from holo2d.render.rpbe import rpbe
+        return rpbe
+    if name == "dapbe":  # the thesis's method: the module holo2d.dapbe (its function: .dapbe)
+        import holo2d.dapbe as dapbe
+        return dapbe
     if name == "calibrate":
         from holo2d.calibrate import calibrate
         return calibrate

@@ -19,7 +19,7 @@ __all__ = ["Method", "register", "get", "names", "REGISTRY", "DEFAULT"]
 
 #: the method `holo2d extract`, :func:`holo2d.extract`, video and the study use when none
 #: is named (SPEC §5: the all-in-focus method that improves on the thesis's DAPBe)
-DEFAULT = "dapbe"
+DEFAULT = "rpbe"
 
 
 @dataclass(frozen=True)
@@ -36,8 +36,8 @@ class Method:
 REGISTRY: dict[str, Method] = {}
 
 #: modules that register methods when imported (in SPEC §5 order)
-_METHOD_MODULES = ("holo2d.render.texture", "holo2d.dapbe", "holo2d.render.depth",
-                  "holo2d.render.plenoptic1")
+_METHOD_MODULES = ("holo2d.render.texture", "holo2d.render.dapbe", "holo2d.render.depth",
+                   "holo2d.render.rpbe", "holo2d.render.plenoptic1")
 _loaded = False
 
 

@@ -53,7 +53,8 @@ import numpy as np
 from holo2d.camera import LightField
 from holo2d.errors import InputError
 
-__all__ = ["project_blend", "output_shape", "output_grid", "patch_centre_offset"]
+__all__ = ["project_blend", "output_shape", "output_grid", "patch_centre_offset",
+           "nearest_micro_image"]
 
 _TRUNCATE = 3.0
 # below this many (output pixel, micro-image) candidates the scatter kernel runs serially
@@ -137,6 +138,9 @@ def _blend_kernel_gather(image, centres, bounds, ps, ps_pix, xs, ys, grid_origin
             sq = 0.0
             wt = 0.0
             p_pix = ps_pix[i, j] if per_pixel else 0.0
+            if per_pixel and not p_pix > 0:  # NaN: a pixel not asked for
+                wsum[i, j] = 0.0
+                continue
             # only micro-images within the Gaussian's reach (3 sigma = 3 aperture pitches)
             for l in range(max(0, int(math.ceil(lf_ - reach_l))),
                            min(L, int(math.floor(lf_ + reach_l)) + 1)):
@@ -192,10 +196,63 @@ def _blend_kernel_gather(image, centres, bounds, ps, ps_pix, xs, ys, grid_origin
 
 
 @numba.njit(cache=True)
+def _weighted_row(acc, ii, i, jo, n, C, wy, twx, o, hrow, h0, h1, s0, b, tsx, sy, gain, gain_step,
+                  gain_min, ref, inv2tau2):
+    """One row of one micro-image's footprint, with lens-aperture and occlusion weights.
+
+    For a sample with Gaussian weight ``w`` (Eq. 26), bilinear value ``v``
+    (Eq. 23-25) and lens gain ``g`` at its sensor offset ``(sx, sy)`` from
+    the micro-image centre (``gain[r / gain_step]``, linear in ``r``): the
+    sample counts with weight ``w g`` and value ``v / g`` (vignetting
+    corrected), i.e. ``acc += w v`` and ``wsum += w g``; samples with
+    ``g < gain_min`` (outside the lens aperture) are left out.  With a
+    reference image ``ref`` (a first blend), ``w`` is multiplied by
+    ``exp(-|v / g - ref|^2 / (2 tau^2))`` (``inv2tau2 = 1 / (2 tau^2)``):
+    samples that disagree with the consensus at that output pixel, a
+    micro-image projected at the wrong depth across an occlusion edge, lose
+    their weight (:mod:`holo2d.render.rpbe`, docs/rpbe.md Eq. R5-R6).
+    """
+    use_gain = gain.shape[0] > 0
+    robust = ref.shape[0] > 0
+    ng = gain.shape[0]
+    ob = 1 - b
+    sy2 = sy * sy
+    for t in range(n):
+        g = 1.0
+        if use_gain:
+            sx = tsx[o + t]
+            pos = math.sqrt(sx * sx + sy2) / gain_step
+            q = int(pos)
+            if q >= ng - 1:
+                continue
+            f = pos - q
+            g = (1 - f) * gain[q] + f * gain[q + 1]
+            if g < gain_min:
+                continue
+        wgt = wy * twx[o + t]
+        j = jo + t
+        if robust:
+            d2 = 0.0
+            for c in range(C):
+                v = (ob * hrow[c, h0, s0 + t] + b * hrow[c, h1, s0 + t]) / g - ref[i, j, c]
+                d2 += v * v
+            wgt *= math.exp(-d2 * inv2tau2)
+        for c in range(C):
+            acc[ii, c, j] += wgt * (ob * hrow[c, h0, s0 + t] + b * hrow[c, h1, s0 + t])
+        acc[ii, C, j] += wgt * g
+
+
+@numba.njit(cache=True)
 def _blend_band(r0, r1, image, centres, bounds, ps, ys, mu_y, half_y, pov_y, sign, aperture,
                 jc0, xoff, ncand, ic0, ic1, lrow0, lrow1, tdu2, twx, ta, tx0, tx1,
-                vfirst, vlast, vmin, acc, hrow, out, wsum, var):
+                vfirst, vlast, vmin, acc, hrow, out, wsum, var, tsx, gain, gain_step, gain_min,
+                ref, inv2tau2):
     """Output rows ``r0 <= i < r1`` of :func:`_blend_kernel_scatter`.
+
+    With a lens ``gain`` table (non-empty) or a ``ref`` image (non-empty) the
+    samples are blended by :func:`_weighted_row` instead (the lens-aperture
+    and occlusion weights of :mod:`holo2d.render.rpbe`); without them the
+    expressions are exactly the thesis's Eq. 23-28.
 
     ``acc`` (the band's sums) is zero on entry and is left zero.
     """
@@ -213,6 +270,8 @@ def _blend_band(r0, r1, image, centres, bounds, ps, ys, mu_y, half_y, pov_y, sig
     rjr = np.empty(nr, np.int64)
     rb = np.empty(nr)
     rwy = np.empty(nr)
+    rsy = np.empty(nr)
+    weighted = gain.shape[0] > 0 or ref.shape[0] > 0
     for l in range(L):
         if lrow1[l] < r0 or lrow0[l] >= r1:
             continue
@@ -271,6 +330,7 @@ def _blend_band(r0, r1, image, centres, bounds, ps, ys, mu_y, half_y, pov_y, sig
                 fy = cy + sy - 0.5
                 y0 = int(math.floor(fy))
                 rb[nrow] = fy - y0
+                rsy[nrow] = sy
                 y1 = min(max(y0 + 1, ylo), yhi)
                 y0 = min(max(y0, ylo), yhi)
                 ry0[nrow] = y0
@@ -322,7 +382,10 @@ def _blend_band(r0, r1, image, centres, bounds, ps, ys, mu_y, half_y, pov_y, sig
                 h0 = ry0[r] - ymn
                 h1 = ry1[r] - ymn
                 ws = acc[ii, C, jo:jo + n]
-                if want_var:
+                if weighted:
+                    _weighted_row(acc, ii, r0 + ii, jo, n, C, wy, twx, o + jl, hrow, h0, h1, s0, b,
+                                  tsx, rsy[r], gain, gain_step, gain_min, ref, inv2tau2)
+                elif want_var:
                     sq = acc[ii, C + 1, jo:jo + n]
                     for t in range(n):
                         wgt = wy * wx[t]
@@ -378,7 +441,7 @@ def _blend_band(r0, r1, image, centres, bounds, ps, ys, mu_y, half_y, pov_y, sig
 @numba.njit(parallel=True, cache=True)
 def _blend_kernel_scatter(image, centres, bounds, ps, xs, ys, mu_x, mu_y, half_x, half_y,
                           pov_x, pov_y, sign, aperture, jc0, xoff, ncand, ic0, ic1, band_h,
-                          nworkers, out, wsum, var):
+                          nworkers, out, wsum, var, gain, gain_step, gain_min, ref, inv2tau2):
     """One patch size per micro-image: each micro-image scattered over its footprint.
 
     With ``PS_k`` fixed per micro-image, ``du`` (so the x part of the Gaussian
@@ -413,6 +476,7 @@ def _blend_kernel_scatter(image, centres, bounds, ps, xs, ys, mu_x, mu_y, half_x
     ta = np.empty(ntab)
     tx0 = np.empty(ntab, np.int64)
     tx1 = np.empty(ntab, np.int64)
+    tsx = np.empty(ntab)
     vfirst = np.empty((L, K), np.int64)
     vlast = np.empty((L, K), np.int64)
     vmin = np.empty((L, K), np.int64)
@@ -436,6 +500,7 @@ def _blend_kernel_scatter(image, centres, bounds, ps, xs, ys, mu_x, mu_y, half_x
                 du2 = du * du
                 tdu2[o + t] = du2
                 sx = pov_x + du
+                tsx[o + t] = sx
                 # outside the cell, or beyond 3 sigma whatever dv: never used
                 if sx < -half_x or sx > half_x or du2 / sig2 > cut:
                     continue
@@ -486,7 +551,7 @@ def _blend_kernel_scatter(image, centres, bounds, ps, xs, ys, mu_x, mu_y, half_x
             _blend_band(bi * band_h, min(h, (bi + 1) * band_h), image, centres, bounds, ps, ys,
                         mu_y, half_y, pov_y, sign, aperture, jc0, xoff, ncand, ic0, ic1, lrow0,
                         lrow1, tdu2, twx, ta, tx0, tx1, vfirst, vlast, vmin, acc, hrow, out,
-                        wsum, var)
+                        wsum, var, tsx, gain, gain_step, gain_min, ref, inv2tau2)
 
 
 def _candidate_range(centre, lo0, step, n, mu, half, off, sign, sig, ps):
@@ -519,7 +584,52 @@ def _grid_affine(lf: LightField):
     return np.asarray(origin, np.float64), A, np.linalg.inv(A)
 
 
-def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=False):
+_EMPTY1 = np.zeros(0)
+_EMPTY3 = np.zeros((0, 0, 0), np.float32)
+
+
+def nearest_micro_image(lf: LightField, shape) -> np.ndarray:
+    """Flat index ``l * K + k`` of the micro-image whose centre is nearest each output pixel.
+
+    The output pixels' X positions (:func:`output_grid`) against the
+    centres of the complete micro-images: the grid's affine index estimate
+    and a search over the 2 x 4 micro-images around it, so any square,
+    hexagonal or rotated grid is served.
+
+    Returns
+    -------
+    (h', w') int64 array
+    """
+    xs, ys = output_grid(lf, shape)
+    L, K = lf.grid_shape
+    c = lf.centres
+    origin, _, Ainv = _grid_affine(lf)
+    out = np.empty(tuple(shape), np.int64)
+    dk = np.arange(-1, 3)
+    rows = max(1, 2_000_000 // max(1, 8 * xs.size))
+    for i0 in range(0, len(ys), rows):
+        X, Y = np.meshgrid(xs, ys[i0:i0 + rows])
+        kf = Ainv[0, 0] * (X - origin[0]) + Ainv[0, 1] * (Y - origin[1])
+        lf_ = Ainv[1, 0] * (X - origin[0]) + Ainv[1, 1] * (Y - origin[1])
+        l0 = np.floor(lf_).astype(np.int64)
+        k0 = np.floor(kf).astype(np.int64)
+        best = np.full(X.shape, np.inf)
+        arg = np.zeros(X.shape, np.int64)
+        for dl in (0, 1):
+            ll = np.clip(l0 + dl, 0, L - 1)
+            for d in dk:
+                kk = np.clip(k0 + d, 0, K - 1)
+                cc = c[ll, kk]
+                dist = (cc[..., 0] - X) ** 2 + (cc[..., 1] - Y) ** 2
+                better = dist < best
+                best = np.where(better, dist, best)
+                arg = np.where(better, ll * K + kk, arg)
+        out[i0:i0 + rows] = arg
+    return out
+
+
+def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=False,
+            lens_gain=None, reference=None, tau=None):
     """Run a kernel on checked inputs; ``(out (h', w', C), wsum, var)``.
 
     ``gather=False`` (one patch size per micro-image, ``ps``) runs
@@ -572,9 +682,13 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
     if small:
         numba.set_num_threads(1)
     try:
+        gain, step, gmin = (_EMPTY1, 1.0, 0.0) if lens_gain is None else lens_gain
+        ref = _EMPTY3 if reference is None else reference
+        inv2tau2 = 0.0 if tau is None else 0.5 / (tau * tau)
         _blend_kernel_scatter(image, centres, bounds, ps, xs, ys, mu_x, mu_y, half_x, half_y, ox,
                               oy, sign, aperture, jc0, xoff, ncand, ic0, ic1, band_h,
-                              1 if small else threads, out, wsum, var)
+                              1 if small else threads, out, wsum, var, gain, step, gmin, ref,
+                              inv2tau2)
     finally:
         if small:
             numba.set_num_threads(threads)
@@ -583,7 +697,8 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
 
 def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
                   aperture: float = 1.0, return_weights: bool = False,
-                  pixel_patch_size=None, return_variance: bool = False):
+                  pixel_patch_size=None, return_variance: bool = False, lens_gain=None,
+                  reference=None, tau=None):
     """Render the X plane by integral projection and Gaussian blending.
 
     Implements thesis Eq. 19-28 (with SPEC §3's reading of Eq. 19-20).
@@ -609,11 +724,25 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
     pixel_patch_size : (h', w') array, optional
         A patch size per *output* pixel instead of per micro-image: every
         output position X is rendered at its own depth (DBe's per-pixel
-        projection, thesis §3.3.2); ``patch_size`` is then ignored.
+        projection, thesis §3.3.2); ``patch_size`` is then ignored.  NaN
+        entries are not rendered (0, with weight 0): a render of some
+        pixels only (RPBe's depth edges, docs/rpbe.md Eq. R7).
     return_variance : bool
         Also return the weighted variance of the samples blended into each
         output pixel (mean over channels): the multi-view photo-consistency
         data term of a candidate depth (DBe, thesis §3.3.2).
+    lens_gain : (table, step, gain_min), optional
+        The lens-aperture model as a radial gain profile: ``table[i]`` is
+        the relative gain at ``r = i * step`` sensor samples from the
+        micro-image centre (linear in between; beyond the table = no
+        light).  Samples count with weight ``w g`` and value ``v / g``;
+        samples with ``g < gain_min`` are left out
+        (:func:`holo2d.aperture.radial_gain`; docs/rpbe.md Eq. R4).
+    reference, tau : (h', w'[, C]) array and float, optional
+        A first blend and a scale: every sample's weight is multiplied by
+        ``exp(-|v - reference|^2 / (2 tau^2))`` (occlusion-robust blending,
+        docs/rpbe.md Eq. R5).  Neither of these two options changes the
+        thesis's Eq. 23-28 when left out.
 
     Returns
     -------
@@ -639,14 +768,29 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         ps_pix = np.ascontiguousarray(pixel_patch_size, dtype=np.float64)
         if ps_pix.shape != shape:
             raise InputError(f"pixel_patch_size must have the output shape {shape}, got {ps_pix.shape}")
-        if not np.isfinite(ps_pix).all() or (ps_pix <= 0).any():
+        given = ~np.isnan(ps_pix)
+        if not given.any() or not np.isfinite(ps_pix[given]).all() or (ps_pix[given] <= 0).any():
             raise InputError("patch sizes must be positive and finite")
         ps = np.ones(lf.grid_shape)
     else:
         ps_pix = np.zeros((0, 0))
         ps = _patch_array(lf, patch_size)
+    if (lens_gain is not None or reference is not None) and pixel_patch_size is not None:
+        raise InputError("lens_gain and reference need one patch size per micro-image")
+    if lens_gain is not None:
+        table, step, gmin = lens_gain
+        lens_gain = (np.ascontiguousarray(table, np.float64), float(step), float(gmin))
+    if reference is not None:
+        reference = np.ascontiguousarray(reference, np.float32)
+        if reference.ndim == 2:
+            reference = reference[..., None]
+        if reference.shape != shape + (lf.channels,):
+            raise InputError(f"reference must have the output shape {shape}, got {reference.shape}")
+        if not (tau is not None and tau > 0):
+            raise InputError("a reference image needs a positive tau")
     out, wsum, var = _render(lf, ps, ps_pix, pov, shape, aperture, return_variance,
-                             gather=pixel_patch_size is not None)
+                             gather=pixel_patch_size is not None, lens_gain=lens_gain,
+                             reference=reference, tau=tau)
     result = out[..., 0] if lf.image.ndim == 2 else out
     if not (return_weights or return_variance):
         return result
