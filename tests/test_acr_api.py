@@ -134,7 +134,7 @@ def test_upload_study_accepts_images_only(env):
     assert r.status_code == 303, r.text
     study_id = int(r.headers["location"].rsplit("/", 1)[1])
     page = client.get(f"/op/studies/{study_id}", auth=AUTH).text
-    assert "1 training images, 2 test images" in page
+    assert "1 training image, 2 test images" in page
     image = client.get(f"/op/studies/{study_id}/images/2", auth=AUTH)
     assert image.headers["content-type"] == "image/jpeg"
 

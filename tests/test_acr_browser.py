@@ -130,13 +130,13 @@ async def _operator_setup(context, url, folder):
     """Create the study and register the subjects through the operator pages."""
     page = await context.new_page()
     await page.goto(url + "/op/")
-    form = page.locator("#create-folder")
+    form = page.locator("#create")
     await form.locator("input[name=folder]").fill(str(folder))
     await form.locator("input[name=name]").fill("browser")
     await form.locator("input[name=view_s]").fill(str(VIEW_S))
     await form.locator("input[name=vote_s]").fill(str(VOTE_S))
     await form.locator("input[name=n_subjects]").fill("2")
-    await form.locator("button[type=submit]").click()
+    await form.locator("#create-from-folder").click()
     await page.wait_for_url("**/op/studies/*")
     study_id = int(page.url.rsplit("/", 1)[1])
     links = {}

@@ -26,6 +26,7 @@ from fastapi.responses import JSONResponse, PlainTextResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from fastapi.templating import Jinja2Templates
 from sqlalchemy import select
+from starlette.concurrency import run_in_threadpool
 
 from holo2d.acr import core
 from holo2d.acr.db import (WalFlusher, default_db_url, init_db, make_engine,
@@ -86,11 +87,20 @@ def _back_link(path: str) -> str:
     return "/op/"
 
 
-def _error(request: Request, status: int, message: str):
-    """One clear line: JSON for the subjects' API and CSV/JSON paths, a page otherwise."""
+async def _error(request: Request, status: int, message: str):
+    """One clear line: JSON for the subjects' API and CSV/JSON paths; for an operator's
+    form, its page again with the message and what was typed; an error page otherwise."""
     path = request.url.path
     if path.startswith("/s/") or path.endswith((".json", ".csv")):
         return JSONResponse({"detail": message}, status_code=status)
+
+    def form_page():
+        with request.app.state.acr.Session() as session:
+            return operator.form_page(request, session, status, message)
+
+    response = await run_in_threadpool(form_page)
+    if response is not None:
+        return response
     return page(request, "error.html", status_code=status, message=message,
                 back=_back_link(path))
 
@@ -163,15 +173,15 @@ def create_app(db_url: str | None = None, *, password: str, data_dir,
 
     @app.exception_handler(InputError)
     async def input_error(request: Request, exc: InputError):
-        return _error(request, 400, str(exc))
+        return await _error(request, 400, str(exc))
 
     @app.exception_handler(core.Refused)
     async def refused(request: Request, exc: core.Refused):
-        return _error(request, exc.status, exc.message)
+        return await _error(request, exc.status, exc.message)
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError):
-        return _error(request, 422, _validation_message(exc))
+        return await _error(request, 422, _validation_message(exc))
 
     @app.get("/", include_in_schema=False)
     def root():

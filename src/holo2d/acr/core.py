@@ -260,8 +260,9 @@ def update_settings(session: Session, study: Study, settings: StudySettings,
     changed_meanwhile = _stale(shown, settings_of(study))
     if changed_meanwhile:
         raise Refused(409, "the settings were changed since this page was loaded ("
-                      + "; ".join(changed_meanwhile) + "); nothing was saved: reload the "
-                      "page and make your change again")
+                      + "; ".join(changed_meanwhile) + "); nothing was saved. The form "
+                      "shows your values: check them against the new settings and save "
+                      "again, or reload the page")
     if _has_subjects(session, study):
         fixed = ("view_s", "vote_s", "labels", "snellen_lines", "snellen_pass",
                  "ishihara_plates", "ishihara_pass")

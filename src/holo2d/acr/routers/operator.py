@@ -13,6 +13,7 @@ from pathlib import Path
 
 from fastapi import APIRouter, Depends, HTTPException, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from sqlalchemy import select
 from starlette.concurrency import run_in_threadpool
 
 from holo2d.acr import core
@@ -20,11 +21,12 @@ from holo2d.acr.db import TEST, TRAINING, Study, Subject
 from holo2d.acr.deps import (LOGOUT_COOKIE, Ctx, DbId, DbSession, OperatorForm, UploadForm,
                              field, get_image, get_study, page, require_operator,
                              settings_from)
+from holo2d.acr.chart import mos_chart
 from holo2d.acr.export import mos_rows
 from holo2d.acr.images import MAX_IMAGE_BYTES, check_file, read_stored
 from holo2d.errors import InputError
 
-__all__ = ["router", "progress_data"]
+__all__ = ["router", "progress_data", "index_context", "study_context", "form_page"]
 
 router = APIRouter(prefix="/op", dependencies=[Depends(require_operator)])
 
@@ -33,16 +35,68 @@ def _redirect(url: str) -> RedirectResponse:
     return RedirectResponse(url, status_code=303)
 
 
-@router.get("/", response_class=HTMLResponse)
-def op_index(request: Request, session: DbSession):
-    from sqlalchemy import select
-
+def index_context(session) -> dict:
+    """What the studies page shows."""
     studies = session.scalars(select(Study).order_by(Study.id)).all()
     rows = [dict(study=s, n_training=sum(i.phase == TRAINING for i in s.images),
                  n_test=sum(i.phase == TEST for i in s.images), n_registered=len(s.subjects))
             for s in studies]
-    return page(request, "op_index.html", studies=rows,
-                defaults=core.StudySettings(name=""))
+    return dict(studies=rows, defaults=core.StudySettings(name=""), values={})
+
+
+def study_context(request: Request, session, study_id: int) -> dict:
+    """What a study's page shows."""
+    study = get_study(session, study_id)
+    rows = core.progress(session, study)
+    images = {p: [i for i in study.images if i.phase == p] for p in (TRAINING, TEST)}
+    mos = [dict(zip(("image", "n", "mos", "low", "high"), r))
+           for r in mos_rows(session, study, TEST)]
+    return dict(study=study, rows=rows, images=images, settings=study,
+                new=request.query_params.get("new"),
+                verified=request.query_params.get("verified"),
+                problems=core.image_problems(session, study), mos=mos,
+                chart=mos_chart(mos) if any(r["n"] for r in mos) else None,
+                shown_settings=json.dumps(core.settings_of(study)), values={},
+                base=str(request.base_url).rstrip("/"))
+
+
+def _text_fields(form) -> dict:
+    return {k: v for k, v in form.multi_items()
+            if isinstance(v, str) and k not in ("csrf", "shown_settings")}
+
+
+def form_page(request: Request, session, status: int, message: str):
+    """The page of the form that failed, with ``message`` and what was typed; None if none.
+
+    A study's create form, the registration form and the settings form come
+    back filled in as they were sent (file fields excepted: browsers do not
+    let a page fill those).
+    """
+    form = getattr(request.state, "form", None)
+    parts = request.url.path.strip("/").split("/")
+    if form is None or request.method != "POST":
+        return None
+    values = _text_fields(form)
+    if parts in (["op", "studies"], ["op", "studies", "upload"]):
+        context = index_context(session)
+        context["defaults"] = settings_from(form)
+    elif len(parts) == 4 and parts[3] in ("subjects", "settings") and parts[2].isdigit():
+        try:
+            context = study_context(request, session, int(parts[2]))
+        except HTTPException:
+            return None
+        if parts[3] == "settings":
+            context["settings"] = settings_from(form)
+    else:
+        return None
+    context.update(values=values, error=message, failed=parts[-1])
+    return page(request, "op_index.html" if len(parts) < 4 else "op_study.html",
+                status_code=status, **context)
+
+
+@router.get("/", response_class=HTMLResponse)
+def op_index(request: Request, session: DbSession):
+    return page(request, "op_index.html", **index_context(session))
 
 
 @router.post("/studies")
@@ -90,17 +144,7 @@ async def op_create_from_upload(form: UploadForm, ctx: Ctx):
 
 @router.get("/studies/{study_id}", response_class=HTMLResponse)
 def op_study(request: Request, study_id: DbId, session: DbSession):
-    study = get_study(session, study_id)
-    rows = core.progress(session, study)
-    images = {p: [i for i in study.images if i.phase == p] for p in (TRAINING, TEST)}
-    mos = [dict(zip(("image", "n", "mos", "low", "high"), r))
-           for r in mos_rows(session, study, TEST)]
-    return page(request, "op_study.html", study=study, rows=rows, images=images,
-                new=request.query_params.get("new"),
-                verified=request.query_params.get("verified"),
-                problems=core.image_problems(session, study), mos=mos,
-                shown_settings=json.dumps(core.settings_of(study)),
-                base=str(request.base_url).rstrip("/"))
+    return page(request, "op_study.html", **study_context(request, session, study_id))
 
 
 def _shown_settings(form) -> dict:
