@@ -32,6 +32,8 @@ SUBCOMMANDS = {
               "The evaluation study of the thesis (chapters 5-6), rerunnable."),
     "acr": ("holo2d.acr.cli:acr_group",
             "Subjective ACR tests (ITU-T P.910, thesis §5.3) in a browser."),
+    "batch": ("holo2d.batch:batch_command",
+              "Extract many raws on Dask (local processes, or a cluster), resumable."),
 }
 
 
