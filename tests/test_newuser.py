@@ -108,6 +108,27 @@ def test_one_uncertainty_rule():
         "--pitch / --camera")
 
 
+def test_calibrate_and_extract_warn_alike(cli, raw, tmp_path, caplog, monkeypatch):
+    import types
+
+    import holo2d.calibrate
+    import holo2d.calibrate.cli
+    cam = Camera(pitch_x=15)
+
+    def fake(image, **kw):
+        return types.SimpleNamespace(camera=cam, confidence=0.89, diagnostics={},
+                                     to_dict=lambda: {"confidence": 0.89})
+    monkeypatch.setattr(holo2d.calibrate, "calibrate", fake)
+    monkeypatch.setattr(holo2d.calibrate.cli, "calibrate", fake)
+    expected = api.uncertainty_warning(cam, 0.89)
+    for args in (["calibrate", raw], ["extract", raw, "-o", tmp_path / "o.png", "--method", "ave"]):
+        caplog.clear()
+        with caplog.at_level(logging.WARNING):
+            assert cli(args) == 0
+        warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+        assert warnings[:1] == [expected], (args[0], warnings)
+
+
 # ------------------------------------------------------------------ overwriting
 def test_overwrite_rule_for_images_and_patch_maps(cli, raw, tmp_path, capsys):
     out = tmp_path / "o.png"

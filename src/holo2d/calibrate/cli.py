@@ -31,12 +31,14 @@ def calibrate_command(raw, as_json, white, save_camera):
       holo2d calibrate raw.png --json
       holo2d calibrate raw.png --white white.png --save-camera camera.toml
     """
+    from holo2d.api import warn_if_uncertain
     from holo2d.io import read_image
 
     image = read_image(raw)
     wimg = read_image(white) if white else None
     result = calibrate(image, white=wimg)
     log.info("calibration diagnostics: %s", json.dumps(result.diagnostics, default=float))
+    warn_if_uncertain(result)     # the rule of holo2d extract (holo2d.api.UNCERTAIN)
     if save_camera:
         result.camera.save(save_camera)
     if as_json:
