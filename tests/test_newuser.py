@@ -52,6 +52,22 @@ def test_dim_raw_is_scaled_to_its_white_point_and_raw_keeps_it(cli, tmp_path, ca
                                    np.clip(plain / wp, 0, 1), atol=2e-4)
 
 
+def test_one_gain_for_every_frame_of_a_sequence(cli, tmp_path):
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    rng = np.random.default_rng(4)
+    for i in range(2):     # the second frame twice as bright: the first frame's gain for both
+        write_image(frames / f"f{i}.png", (rng.random((60, 90)) * 0.04 * (1 + i)).astype(np.float32),
+                    bits=16)
+    out = tmp_path / "out"
+    assert cli(["extract", frames, "-o", out, *SSPBE, "--bits", "16", "--flip", "h"]) == 0
+    wp = np.percentile(read_image(frames / "f0.png"), 99.9)
+    for i in range(2):
+        lf = api.prepare(read_image(frames / f"f{i}.png"), Camera(pitch_x=15))
+        expect = np.clip(api.render(lf, "sspbe", patch=4).image / wp, 0, 1)[:, ::-1]
+        np.testing.assert_allclose(read_image(out / f"f{i}.png"), expect, atol=2e-4)
+
+
 def test_raw_using_its_range_is_not_scaled(raw):
     from holo2d.preprocess import exposure_gain
     assert exposure_gain(read_image(raw)) == 1.0

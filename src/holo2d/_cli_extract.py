@@ -47,33 +47,70 @@ def _patches(text):
 
 
 def _camera_from_options(o):
+    """The camera of the options: a :class:`Camera`, or None to detect it all.
+
+    ``--camera FILE`` and the geometry options are a prior: what they give
+    is held, and what they leave out of pitch, offset, rotation, grid and
+    inversion is detected on RAW (:func:`holo2d.api.detect_camera`, with
+    ``--white`` where given; ``-v`` logs what was given and detected).  A
+    raw that shows no grid to detect the rest on gets the defaults (offset
+    pitch / 2, rotation 0), with a warning.
+    """
+    from holo2d import api
     from holo2d.camera import Camera
     geometry = {k: o[k] for k in ("pitch", "pitch_x", "pitch_y", "offset", "rotation", "grid",
                                   "inverted", "rotate180", "crop") if o[k] not in (None, False)}
+    if o.get("inverted") is False:
+        geometry["inverted"] = False           # --upright is given too
+    given = {}
     if o["camera"]:
-        cam = Camera.load(o["camera"])
-    elif "pitch" in geometry or "pitch_x" in geometry:
-        cam = None
-    else:
-        if geometry:
-            raise InputError("geometry options need --pitch (or --camera FILE); "
-                             "or give none and let holo2d detect the grid")
+        Camera.load(o["camera"])               # checks the file
+        from holo2d.camera import tomllib
+        given = dict(tomllib.loads(Path(o["camera"]).read_text()))
+        given.pop("confidence", None)
+        if "pitch" in given:
+            given.setdefault("pitch_x", given["pitch"])
+            given.setdefault("pitch_y", given.pop("pitch"))
+    if not given and not geometry and not o.get("white"):
         return None
-    fields = {}
     if "pitch" in geometry:
-        fields["pitch_x"] = fields["pitch_y"] = geometry["pitch"]
+        given["pitch_x"] = given["pitch_y"] = geometry["pitch"]
     for key in ("pitch_x", "pitch_y", "rotation", "grid", "inverted", "rotate180"):
         if key in geometry:
-            fields[key] = geometry[key]
-    if "grid" in fields and fields["grid"] == "hex" and "pitch" in geometry and "pitch_y" not in geometry:
-        fields["pitch_y"] = None
+            given[key] = geometry[key]
+    if given.get("grid") == "hex" and "pitch" in geometry and "pitch_y" not in geometry:
+        given.pop("pitch_y", None)
     if "offset" in geometry:
-        fields["offset_x"], fields["offset_y"] = _floats(geometry["offset"], 2, "--offset")
+        given["offset_x"], given["offset_y"] = _floats(geometry["offset"], 2, "--offset")
     if "crop" in geometry:
-        fields["crop"] = tuple(int(v) for v in _floats(geometry["crop"], 4, "--crop"))
-    if cam is None:
-        return Camera(**fields)
-    return cam.replace(**fields)
+        given["crop"] = tuple(int(v) for v in _floats(geometry["crop"], 4, "--crop"))
+    if "pitch_y" in given and "pitch_x" not in given:
+        raise InputError("--pitch-y needs --pitch-x (or --pitch); or give none and let holo2d "
+                         "detect the grid")
+    if all(k in given for k in ("pitch_x", "offset_x", "rotation", "grid", "inverted")) and not o.get("white"):
+        return Camera.from_dict(given)
+    image = _first_image(o["raw"])
+    white = api.read(o["white"]) if o.get("white") else None
+    if "pitch_x" not in given:
+        return api.detect_camera(image, given=given, white=white)
+    try:
+        return api.detect_camera(image, given=given, white=white)
+    except InputError as exc:
+        log.warning("warning: the rest of the camera could not be detected (%s); using offset "
+                    "pitch / 2 and rotation 0: give --offset and --rotation", exc)
+        return Camera.from_dict(given)
+
+
+def _first_image(raw):
+    """RAW, or the first frame of a video or sequence RAW, for the detection."""
+    from holo2d import api
+    from holo2d.sequence import frame_source, is_sequence
+    if not is_sequence(raw):
+        return api.read(raw)
+    first = next(iter(frame_source(raw).frames()), None)
+    if first is None:
+        raise InputError(f"'{raw}' holds no frame to detect the camera on")
+    return first
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
@@ -133,6 +170,8 @@ def _camera_from_options(o):
               help="Video output: H.264/VP9 quality (lower is better).")
 @click.option("--save-camera", type=click.Path(dir_okay=False),
               help="Save the camera used (detected or given) as TOML.")
+@click.option("--white", type=click.Path(dir_okay=False),
+              help="White image of the same camera: the grid and lens aperture are detected on it.")
 @click.option("-y", "--overwrite", is_flag=True,
               help="Replace outputs that exist (images, videos, folders, patch maps); "
                    "without it an existing output is refused.")
@@ -140,7 +179,7 @@ def _camera_from_options(o):
 def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, rotation, grid,
             inverted, rotate180, crop, pov, patch, shift, aperture, bayer, height, fit, bits,
             exposure, flip, patch_map, stereo, side_by_side, anaglyph, zero_parallax, views,
-            view_step, fps, crf, save_camera, overwrite):
+            view_step, fps, crf, save_camera, white, overwrite):
     """Extract 2D image(s) from a holoscopic image RAW.
 
     RAW may also be a holoscopic video (.mp4, .mov, .mkv, .avi, .webm), a
@@ -172,7 +211,8 @@ def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, r
             raise InputError(f"{name} must be a positive finite number of pixels, got {value}; "
                              "give the micro-image pitch, e.g. --pitch 75")
     opts = dict(pitch=pitch, pitch_x=pitch_x, pitch_y=pitch_y, offset=offset, rotation=rotation,
-                grid=grid, inverted=inverted, rotate180=rotate180, crop=crop, camera=camera)
+                grid=grid, inverted=inverted, rotate180=rotate180, crop=crop, camera=camera,
+                raw=raw, white=white)
     sequence = is_sequence(raw)
     out_text, out = str(out), Path(out)
     if not sequence and (out_text.endswith(("/", os.sep)) or out.is_dir()):
@@ -363,8 +403,10 @@ def _extract_sequence(raw, out, method, optics, opts, pov_xy, patches, options, 
     if method is None:
         if first is None:
             method = DEFAULT
-        else:
-            method = _choose_method(api.prepare(first, cam), None, optics)
+        else:     # the optics of the first frame; a grid detected on it serves every frame
+            lf = api.prepare(first, cam)
+            cam = lf.camera
+            method = _choose_method(lf, None, optics)
     render_options = dict(options)
     if gain != 1.0:
         render_options["exposure"] = gain
