@@ -9,6 +9,7 @@ import pytest
 from holo2d import api
 from holo2d.camera import Camera
 from holo2d.io import read_image, write_image
+from holo2d.methods import DEFAULT
 from holo2d.output import patch_map_image
 
 
@@ -105,13 +106,15 @@ def test_native_taller_than_the_raw_is_scaled_to_the_raw():
 # ------------------------------------------------------------------ early checks
 def test_method_options_are_checked_before_reading(cli, tmp_path, capsys):
     missing = tmp_path / "nope.png"   # never read: the option check comes first
+    api.get_method("sspbe")           # the method modules imported (numba: a cold process's cost)
     t0 = time.perf_counter()
     assert cli(["extract", missing, "-o", tmp_path / "o.png", "--method", "sspbe"]) == 2
     assert time.perf_counter() - t0 < 1.0
     assert _err(capsys) == ("holo2d: error: method 'sspbe' needs a patch size; give --patch M "
                             "(the focus plane, in samples) or use --method dapbe")
     assert cli(["extract", missing, "-o", tmp_path / "o.png", "--patch", 4]) == 2
-    assert _err(capsys) == "holo2d: error: method 'dapbe' chooses its own patch sizes; drop --patch"
+    assert _err(capsys) == (f"holo2d: error: method '{DEFAULT}' chooses its own patch sizes; "
+                            "drop --patch")
 
 
 # ------------------------------------------------------------------ warnings
