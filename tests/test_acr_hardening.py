@@ -272,6 +272,7 @@ def test_a_vote_from_a_tab_whose_trial_was_shown_again_elsewhere_is_refused(env)
     before = snapshot(env)
     r = cast_vote(env, token, tab_a, 5)
     assert r.status_code == 409 and "another tab" in r.json()["detail"]
+    assert r.json()["reason"] == "shown_elsewhere"
     assert snapshot(env) == before
     assert cast_vote(env, token, tab_b, 2, wait=False).status_code == 200
 

@@ -2,7 +2,8 @@
 
 The countdown bar moves; no vote button looks chosen before the subject
 chooses, even with the mouse left over one; unknown and finished links get a
-page that says so; the study page shows the MOS once there are votes.
+page that says so; a tab whose image went on in another tab stops; the study page
+shows the MOS once there are votes.
 Debian's chromium through Playwright, as in ``test_acr_browser.py``.
 """
 from __future__ import annotations
@@ -27,10 +28,19 @@ pytestmark = pytest.mark.browser
 PASSWORD = "screens-test-password"
 TIMEOUT_MS = 20_000
 VOTE_S = 3.0
-# the fill's horizontal scale and the background of every vote button, right now
+# when the vote screen came up (page clock, ms)
+VOTE_START = """
+document.addEventListener("DOMContentLoaded", () => {
+  new MutationObserver(() => {
+    if (document.body.dataset.stage === "vote") window.__voteStart = performance.now();
+  }).observe(document.body, {attributes: true, attributeFilter: ["data-stage"]});
+});
+"""
+# seconds since the vote screen came up, and the countdown fill's horizontal scale
 FILL_SCALE = """() => {
   const m = getComputedStyle(document.getElementById("timebar-fill")).transform;
-  return m === "none" ? 1 : new DOMMatrixReadOnly(m).a;
+  return [(performance.now() - window.__voteStart) / 1000,
+          m === "none" ? 1 : new DOMMatrixReadOnly(m).a];
 }"""
 BUTTON_LOOK = """() => Array.from(document.querySelectorAll("button.acr")).map((b) => {
   const s = getComputedStyle(b);
@@ -45,7 +55,7 @@ async def _vote_screen(page):
     return await page.evaluate("performance.now()")
 
 
-async def _screens(url, study_id, link):
+async def _screens(url, study_id, link, second):
     seen = {}
     async with playwright_api.async_playwright() as p:
         browser = await p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
@@ -58,17 +68,18 @@ async def _screens(url, study_id, link):
             seen["mos_rows_before"] = await op.locator("#mos-table tbody tr").count()
 
             context = await browser.new_context(viewport={"width": 1280, "height": 720})
+            await context.add_init_script(VOTE_START)
             page = await context.new_page()
             await page.goto(url + link)
             await page.click("#start-button")
-            # first vote screen: the countdown's fill at 0.2 s and at 1 s into the vote
-            t0 = await _vote_screen(page)
-            scales = []
-            for at in (200, 1000):
-                now = await page.evaluate("performance.now()")
-                await page.wait_for_timeout(max(0, t0 + at - now))
-                scales.append(await page.evaluate(FILL_SCALE))
-            seen["scales"] = scales
+            # first vote screen: the countdown's fill at about 0.2 s and 1 s into the vote
+            await _vote_screen(page)
+            samples = []
+            for at in (0.2, 1.0):
+                elapsed = (await page.evaluate(FILL_SCALE))[0]
+                await page.wait_for_timeout(max(0, (at - elapsed) * 1000))
+                samples.append(await page.evaluate(FILL_SCALE))
+            seen["countdown"] = samples
             # vote with the mouse; it stays over the button for the next vote screen
             await page.hover("button.acr[data-vote='5']")
             seen["hover_before"] = await page.evaluate(BUTTON_LOOK)
@@ -90,6 +101,22 @@ async def _screens(url, study_id, link):
                 seen[key] = (response.status, response.headers["content-type"],
                              await page.inner_text("body"),
                              await page.locator("#start-button").count())
+            # one link in two tabs: the older tab's vote is refused and that tab stops
+            older = await context.new_page()
+            await older.goto(url + second)
+            await older.click("#start-button")
+            await _vote_screen(older)
+            newer = await (await browser.new_context()).new_page()
+            await newer.goto(url + second)
+            await newer.click("#start-button")
+            await newer.wait_for_selector("body[data-stage=view]", state="attached",
+                                          timeout=TIMEOUT_MS)
+            async with older.expect_response(lambda r: r.url.endswith("/vote")) as info:
+                await older.keyboard.press("3")
+            seen["older_vote"] = (await info.value).status
+            await older.wait_for_selector("body[data-stage=paused]", state="attached",
+                                          timeout=TIMEOUT_MS)
+            seen["older_text"] = await older.inner_text("#paused")
             await op.reload()
             seen["mos_rows"] = await op.locator("#mos-table tbody tr").all_inner_texts()
             seen["dots"] = await op.locator("#mos-chart circle").count()
@@ -104,14 +131,17 @@ def test_vote_screens_pages_and_the_mos_table(tmp_path):
         op = Operator(server.url, PASSWORD)
         study_id = op.create_study(tmp_path / "images", "screens", view_s=0.3, vote_s=VOTE_S,
                                    n_subjects=2)
-        link = op.register(study_id, "S1")
+        link, second = op.register(study_id, "S1"), op.register(study_id, "S2")
         op.close()
-        seen = asyncio.run(_screens(server.url, study_id, link))
+        seen = asyncio.run(_screens(server.url, study_id, link, second))
 
     assert "No test votes yet" in seen["before"] and seen["mos_rows_before"] == 0
-    early, later = seen["scales"]
-    # linear over 3 s: 0.93 at 0.2 s, 0.67 at 1 s (loose: a loaded machine lags)
-    assert 0.75 < early < 0.995 and later < early - 0.1 and later > 0.3, seen["scales"]
+    # the fill shrinks linearly over the vote time: 0.93 at 0.2 s, 0.67 at 1 s (the times
+    # are read in the page with each sample, so a loaded machine only shifts them)
+    (t1, early), (t2, later) = seen["countdown"]
+    assert t1 < 2.0 and t2 - t1 > 0.2 and early > later, seen["countdown"]
+    for t, scale in seen["countdown"]:
+        assert scale == pytest.approx(1 - t / VOTE_S, abs=0.12), seen["countdown"]
     # the hover style exists (the mouse over "5" on the first screen shows it) ...
     assert [x[1:] for x in seen["hover_before"] if x[0] == "5"] != [PLAIN]
     # ... but on a new vote screen no button looks chosen until the mouse moves
@@ -123,6 +153,7 @@ def test_vote_screens_pages_and_the_mos_table(tmp_path):
     status, kind, text, start_buttons = seen["unknown"]
     assert status == 404 and kind.startswith("text/html") and start_buttons == 0
     assert "This session link is not known" in text and "{" not in text
+    assert seen["older_vote"] == 409 and "another tab or window" in seen["older_text"]
     rows = sorted(seen["mos_rows"])
     assert len(rows) == 2 and seen["dots"] == 2
     # MOS on 0-4 is vote - 1: one vote 5 (4.00) and one vote 2 (1.00), no CI with n=1

@@ -87,12 +87,13 @@ def _back_link(path: str) -> str:
     return "/op/"
 
 
-async def _error(request: Request, status: int, message: str):
+async def _error(request: Request, status: int, message: str, reason: str | None = None):
     """One clear line: JSON for the subjects' API and CSV/JSON paths; for an operator's
     form, its page again with the message and what was typed; an error page otherwise."""
     path = request.url.path
     if path.startswith("/s/") or path.endswith((".json", ".csv")):
-        return JSONResponse({"detail": message}, status_code=status)
+        body = {"detail": message} if reason is None else {"detail": message, "reason": reason}
+        return JSONResponse(body, status_code=status)
 
     def form_page():
         with request.app.state.acr.Session() as session:
@@ -177,7 +178,7 @@ def create_app(db_url: str | None = None, *, password: str, data_dir,
 
     @app.exception_handler(core.Refused)
     async def refused(request: Request, exc: core.Refused):
-        return await _error(request, exc.status, exc.message)
+        return await _error(request, exc.status, exc.message, exc.reason)
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError):

@@ -62,12 +62,17 @@ _CODE = re.compile(r"^[A-Za-z0-9_.-]{1,40}$")
 
 
 class Refused(Exception):
-    """A request that is refused and changes nothing; ``status`` is its HTTP code."""
+    """A request that is refused and changes nothing; ``status`` is its HTTP code.
 
-    def __init__(self, status: int, message: str):
+    ``reason`` is a short fixed word for a client that acts on it (the subject's
+    page stops when its image went on in another tab: ``"shown_elsewhere"``).
+    """
+
+    def __init__(self, status: int, message: str, reason: str | None = None):
         super().__init__(message)
         self.status = status
         self.message = message
+        self.reason = reason
 
 
 @dataclass
@@ -475,7 +480,7 @@ def record_vote(conn, ref: SessionRef, trial_id: int, image_id: int,
         raise Refused(409, "this image has not been shown yet")
     if row.shows != show:
         raise Refused(409, "this image was shown again in another tab or window since; "
-                      "this vote does not count: vote there")
+                      "this vote does not count: vote there", reason="shown_elsewhere")
     elapsed = now - row.shown_at
     if elapsed < ref.view_s * 0.95 - 0.05:
         raise Refused(409, "the view time is not over: vote on the grey screen")

@@ -192,6 +192,16 @@
       const answer = await request("POST", base + "/vote", {
         trial: trial.trial, image: trial.image, show: trial.show, vote,
       });
+      if (answer.status === 409 && (await answer.clone().json().catch(() => ({}))).reason
+          === "shown_elsewhere") {
+        // the same link is open in another tab or window, which shows this image now
+        show("paused");
+        $("paused-message").textContent = "This session went on in another tab or window. " +
+          "Close this one and carry on there.";
+        $("retry-button").classList.add("hidden");
+        fullscreen(false);
+        return;
+      }
       if (!answer.ok && answer.status !== 409) {
         // 409: answered already (a retry whose first try was committed) or the image must be
         // shown again; the next request tells. Anything else is a bug: stop and say so.
