@@ -20,7 +20,7 @@ import pytest
 
 from holo2d import __version__
 from holo2d.batch import (MANIFEST, PROBE, BatchJob, input_key, run_batch, run_task,
-                          settings_from_args)
+                          settings_from_args, settings_id)
 from holo2d.camera import Camera
 from holo2d.io import write_image
 from holo2d.methods import DEFAULT
@@ -109,8 +109,9 @@ def test_local_batch_mirrors_the_inputs_with_the_bytes_of_extract_and_reruns_by_
         assert r["status"] == "done" and r["error"] is None and r["time"] > 0
         assert r["camera"] == Camera.load(toml).to_dict()
         assert r["camera_source"] == str(ds / Path(toml).relative_to(dataset["ds"]))
-        assert r["settings"] == settings
+        assert r["settings"] == settings_id(settings)
         assert r["key"] == input_key(_sha(ds / rel), settings, _sha(toml))
+    assert json.loads((out / MANIFEST).read_text())["settings"] == {settings_id(settings): settings}
     mtimes = {p: p.stat().st_mtime_ns for p in out.rglob("*.png")}
     capsys.readouterr()
 

@@ -35,6 +35,7 @@ import contextlib
 import fnmatch
 import glob
 import hashlib
+import itertools
 import json
 import logging
 import os
@@ -53,8 +54,9 @@ from holo2d.io import READ_SUFFIXES, WRITE_SUFFIXES, atomic_write, tagged_path
 from holo2d.methods import DEFAULT
 from holo2d.video import VIDEO_SUFFIXES
 
-__all__ = ["MANIFEST", "BatchJob", "Found", "BatchResult", "Settings", "find_inputs", "plan_jobs",
-           "run_batch", "batch_command"]
+__all__ = ["MANIFEST", "BatchJob", "BatchResult", "Found", "Manifest", "Settings", "batch_command",
+           "find_inputs", "input_key", "plan_jobs", "run_batch", "run_task", "settings_from_args",
+           "settings_id"]
 
 log = logging.getLogger("holo2d")
 
@@ -135,16 +137,19 @@ def settings_from_args(args=(), **kwargs) -> Settings:
 
 
 def check_settings(s: Settings, videos: bool = False) -> None:
-    """Refuse options that would fail on every input, before any work (one line each)."""
+    """Refuse options that would fail on every input, before any work (one line each).
+
+    The rest (a malformed ``--pov``, an impossible geometry) is ``holo2d
+    extract``'s to check, on each raw: its one-line error then stands in the
+    record of every raw.
+    """
     from holo2d import api
-    from holo2d._cli_extract import _camera_from_options, _floats, _patches
 
     o = s.options()
     method = o.get("method") or DEFAULT
     m = api.get_method(method)
-    patches = _patches(o.get("patch"))
-    _floats(o.get("pov") or "0,0", 2, "--pov")
-    if m.takes_patch and not patches:
+    patch = o.get("patch")
+    if m.takes_patch and not patch:
         raise InputError(f"method '{method}' needs a patch size; give --patch M "
                          "(the focus plane, in samples) or use --method dapbe")
     if s.patch_map and not m.has_patch_map:
@@ -153,11 +158,8 @@ def check_settings(s: Settings, videos: bool = False) -> None:
         raise InputError("--side-by-side and --anaglyph need --stereo BASELINE")
     if o.get("camera") and not Path(o["camera"]).is_file():
         raise InputError(f"camera file '{o['camera']}' not found; give a camera TOML file")
-    geometry = {k: o.get(k) for k in ("pitch", "pitch_x", "pitch_y", "offset", "rotation",
-                                      "grid", "inverted", "rotate180", "crop", "camera")}
-    _camera_from_options(geometry)           # a bad --camera / --offset / ... fails here
     if videos:
-        if patches and len(patches) > 1:
+        if patch and ":" in str(patch):
             raise InputError("a --patch range gives several images per frame; give one M for "
                              "a batch with videos")
         if o.get("side_by_side") or o.get("anaglyph") or s.patch_map:
@@ -312,7 +314,7 @@ class BatchJob:
 
 def plan_jobs(found, out: Path, settings: Settings) -> list[BatchJob]:
     """One :class:`BatchJob` per raw; refuses two raws that would write one output."""
-    jobs, owner = [], {}
+    jobs, owner, hashes = [], {}, {}
     given = bool(settings.extract.get("camera"))
     for f in found:
         path, rel = f.path, f.rel
@@ -324,8 +326,10 @@ def plan_jobs(found, out: Path, settings: Settings) -> list[BatchJob]:
                              "give them distinct names or run them as two batches")
         owner[key] = path
         cam = None if given else camera_file(path)
+        if cam is not None and cam not in hashes:      # a folder's camera.toml: hashed once
+            hashes[cam] = _file_sha256(cam)
         jobs.append(BatchJob(str(path), str(dest), video, None if cam is None else str(cam),
-                             None if cam is None else _file_sha256(cam)))
+                             None if cam is None else hashes[cam]))
     return jobs
 
 
@@ -478,7 +482,7 @@ def run_task(job: BatchJob, settings: Settings, settings_json: dict, out: str,
     t0 = time.perf_counter()
     out_dir = Path(out)
     record = {"input": job.source, "output": os.path.relpath(job.output, out_dir),
-              "settings": settings_json, "worker": _worker_name()}
+              "settings": settings_id(settings_json), "worker": _worker_name()}
     collector = _Warnings()
     logger = logging.getLogger("holo2d")
     logger.addHandler(collector)
@@ -549,25 +553,54 @@ def _probe(path: str, version: str) -> str | None:
 
 
 # ----------------------------------------------------------------------------- manifest
-def read_manifest(out: Path) -> dict:
-    """The records of a previous batch into ``out``, by output path (relative to OUT)."""
-    path = out / MANIFEST
-    if not path.exists():
-        return {}
-    try:
-        data = json.loads(path.read_text())
-        return {r["output"]: r for r in data["inputs"]}
-    except (OSError, ValueError, KeyError, TypeError):
-        raise InputError(f"'{path}' is damaged; remove it to extract everything again") from None
+def settings_id(settings_json: dict) -> str:
+    """A short name for a set of settings: the manifest lists them once, records by this name."""
+    return hashlib.sha256(json.dumps(settings_json, sort_keys=True).encode()).hexdigest()[:16]
 
 
-def write_manifest(out: Path, records: dict, started: float, cluster: str | None) -> None:
-    """Write ``OUT/batch.json`` atomically (records sorted by output path)."""
-    rows = [records[k] for k in sorted(records)]
-    summary = {s: sum(r["status"] == s for r in rows) for s in ("done", "skipped", "error")}
-    data = {"holo2d": __version__, "cluster": cluster, "started": _iso(started),
-            "updated": _iso(time.time()), "summary": summary, "inputs": rows}
-    atomic_write(out / MANIFEST, json.dumps(data, indent=1).encode())
+class Manifest:
+    """``OUT/batch.json``: a record per input (by output path), the settings by name.
+
+    Written atomically, and while a batch runs at most every :data:`FLUSH_EVERY`
+    seconds or ten times as long as the last write took (a manifest of 100k
+    records takes about a second to write), so that a stopped batch keeps most
+    of its records; a record lost that way is redone, not corrupted.
+    """
+
+    def __init__(self, out: Path, cluster: str | None = None):
+        self.path = Path(out) / MANIFEST
+        self.records, self.settings = {}, {}
+        self.started, self.cluster = time.time(), cluster
+        self._last, self._cost = 0.0, 0.0
+
+    @classmethod
+    def load(cls, out: Path) -> "Manifest":
+        m = cls(out)
+        if not m.path.exists():
+            return m
+        try:
+            data = json.loads(m.path.read_text())
+            m.records = {r["output"]: r for r in data["inputs"]}
+            m.settings = dict(data["settings"])
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            raise InputError(f"'{m.path}' is damaged; remove it to extract everything "
+                             "again") from None
+        return m
+
+    def flush(self, force: bool = True) -> None:
+        now = time.monotonic()
+        if not force and now - self._last < max(FLUSH_EVERY, 10 * self._cost):
+            return
+        rows = [self.records[k] for k in sorted(self.records)]
+        used = {r.get("settings") for r in rows}
+        summary = {s: sum(r["status"] == s for r in rows) for s in ("done", "skipped", "error")}
+        data = {"holo2d": __version__, "cluster": self.cluster, "started": _iso(self.started),
+                "updated": _iso(time.time()), "summary": summary,
+                "settings": {k: v for k, v in self.settings.items() if k in used},
+                "inputs": rows}
+        atomic_write(self.path, json.dumps(data, indent=1).encode())
+        self._last = time.monotonic()
+        self._cost = self._last - now
 
 
 def _iso(t: float) -> str:
@@ -666,30 +699,32 @@ def run_batch(inputs, out, settings: Settings | None = None, *, scheduler: str |
     found = find_inputs(inputs)
     check_settings(settings, videos=any(f.path.suffix.lower() in VIDEO_SUFFIXES for f in found))
     made = check_out(out, found)
-    started = time.time()
     try:
-        previous = read_manifest(out)
+        manifest = Manifest.load(out)
         jobs = plan_jobs(found, out, settings)
     except InputError:
         _undo_out(out, made)
         raise
+    manifest.cluster = scheduler or "local"
     settings_json = settings.to_json()
+    sid = settings_id(settings_json)
+    manifest.settings[sid] = settings_json
     records, todo = {}, []
     for job in jobs:
         rel = os.path.relpath(job.output, out)
-        prev = previous.get(rel)
+        prev = manifest.records.get(rel)
         complete = (prev is not None and prev.get("status") in COMPLETE
                     and prev.get("input") == job.source and _outputs_exist(prev, out))
-        if complete and prev.get("settings") == settings_json and prev.get("key") and \
+        if complete and prev.get("settings") == sid and prev.get("key") and \
                 [prev.get("size"), prev.get("mtime_ns")] == list(_stat(job.source)) and \
                 prev.get("camera_sha256") == job.camera_sha256 and prev.get("holo2d") == __version__:
             records[rel] = dict(prev, status="skipped")
         else:
             todo.append(BatchJob(**dict(job.__dict__, expect=prev.get("key") if complete else None)))
-    result = BatchResult(records, out / MANIFEST)
-    previous.update(records)
+    result = BatchResult(records, manifest.path)
+    manifest.records.update(records)
     if not todo:
-        write_manifest(out, previous, started, scheduler or "local")
+        manifest.flush()
         (out / PROBE).unlink(missing_ok=True)
         return result
     with _quiet_dask():
@@ -702,16 +737,15 @@ def run_batch(inputs, out, settings: Settings | None = None, *, scheduler: str |
                 worker, why = next(iter(problems.items()))
                 raise InputError(f"the Dask worker {worker} {why}")
         except InputError:
-            _undo_out(out, made and not previous)
+            _undo_out(out, made and not manifest.records)
             raise
         try:
             result.dashboard = dashboard_link(client)
             if result.dashboard and echo:
                 echo(f"Dask dashboard: {result.dashboard}")
-            _run_jobs(client, todo, settings, settings_json, out, previous, records, started,
-                      scheduler or "local", progress)
+            _run_jobs(client, todo, settings, settings_json, out, manifest, records, progress)
         finally:
-            write_manifest(out, previous, started, scheduler or "local")
+            manifest.flush()
             for job in todo:              # what killed tasks left: nothing runs now
                 _remove_parts(Path(job.output))
             (out / PROBE).unlink(missing_ok=True)
@@ -736,41 +770,62 @@ def _quiet_dask():
         logger.setLevel(level)
 
 
-def _run_jobs(client, todo, settings, settings_json, out, previous, records, started, cluster,
-              progress) -> None:
-    """Submit the tasks and collect their records as they finish (the manifest kept current)."""
+def _run_jobs(client, todo, settings, settings_json, out, manifest, records, progress) -> None:
+    """Run the tasks and collect their records as they finish (the manifest kept current).
+
+    At most :func:`_window` tasks are on the cluster at once, a new one submitted as
+    each finishes: the scheduler holds a few thousand tasks, not the whole dataset.
+    """
     from distributed import as_completed
     from distributed.scheduler import KilledWorker
 
+    sid = settings_id(settings_json)
+    [shared] = client.scatter([(settings, settings_json)], broadcast=True, hash=False)
     out_abs = str(out.resolve())
-    futures = client.map(run_task, todo, settings=settings, settings_json=settings_json,
-                         out=out_abs, version=__version__, pure=False,
-                         key=[f"holo2d-batch-{hashlib.sha1(j.source.encode()).hexdigest()[:12]}-{i}"
-                              for i, j in enumerate(todo)])
-    by_future = dict(zip((f.key for f in futures), todo))
-    last = time.monotonic()
+    pending = iter(enumerate(todo))
+    jobs = {}
+
+    def submit(i, job):
+        key = f"holo2d-batch-{hashlib.sha1(job.source.encode()).hexdigest()[:12]}-{i}"
+        jobs[key] = job
+        return client.submit(_task, job, shared, out_abs, __version__, key=key, retries=0)
+
+    running = as_completed([submit(i, j) for i, j in itertools.islice(pending, _window(client))])
     try:
-        for fut in progress(as_completed(futures), total=len(futures), desc="batch", unit="raw"):
-            job = by_future[fut.key]
+        for fut in progress(running, total=len(todo), desc="batch", unit="raw"):
+            job = jobs.pop(fut.key)
+            nxt = next(pending, None)
+            if nxt is not None:
+                running.add(submit(*nxt))
             rel = os.path.relpath(job.output, out)
             try:
                 rec = fut.result()
             except KilledWorker:
-                rec = {"input": job.source, "output": rel, "settings": settings_json,
-                       "status": "error", "outputs": [], "time": None,
+                rec = {"input": job.source, "output": rel, "status": "error", "outputs": [],
+                       "time": None,
                        "error": "the workers running it died several times (out of memory?); "
                                 "give the workers more memory or leave this raw out"}
+            fut.release()
             if rec["status"] == "skipped":
-                rec = dict(previous[rel], status="skipped", size=rec["size"],
+                rec = dict(manifest.records[rel], status="skipped", size=rec["size"],
                            mtime_ns=rec["mtime_ns"])
-            rec.update(camera_sha256=job.camera_sha256, holo2d=__version__)
-            records[rel] = previous[rel] = rec
-            if time.monotonic() - last > FLUSH_EVERY:
-                write_manifest(out, previous, started, cluster)
-                last = time.monotonic()
+            rec.update(settings=sid, camera_sha256=job.camera_sha256, holo2d=__version__)
+            records[rel] = manifest.records[rel] = rec
+            manifest.flush(force=False)
     except BaseException:
-        client.cancel(futures)
+        client.cancel(list(running.futures))
         raise
+
+
+def _window(client) -> int:
+    """Tasks kept on the cluster at once: enough to keep every worker thread busy."""
+    threads = sum(client.nthreads().values()) or 1
+    return max(256, 16 * threads)
+
+
+def _task(job: BatchJob, shared, out: str, version: str) -> dict:
+    settings, settings_json = shared
+    return run_task(job, settings, settings_json, out, version)
 
 
 # ----------------------------------------------------------------------------- the command
