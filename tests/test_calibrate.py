@@ -322,4 +322,8 @@ def test_calibrate_falls_back_on_the_next_candidate(monkeypatch):
     monkeypatch.setattr(cal_mod, "_refined", first_fails)
     monkeypatch.setattr(cal_mod, "_dominant_lattice", lambda a, f=cal_mod._dominant_lattice: f(a) + fake)
     cal = cal_mod.calibrate(s.raw)           # without the fallback: InputError
-    assert len(calls) == 2 and calls[0] != calls[1] and cal.diagnostics["tries"] == 2
+    assert calls[0] != calls[1] and cal.diagnostics["tries"] == 2
+    # the fake lattice's lens scale is half the grid; its coarser rival (twice it) shows the
+    # harmonics it lacks, and is refined once more (a third call)
+    assert len(calls) == 3 and cal.diagnostics["family"]["switched_to"][0] == 2.0
+    assert abs(cal.camera.pitch_x - 31.3) < 0.02

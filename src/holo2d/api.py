@@ -85,20 +85,31 @@ def warn_if_uncertain(result) -> None:
         log.warning("%s", text)
 
 
-def detect_camera(image: np.ndarray) -> Camera:
+def detect_camera(image: np.ndarray, given=None, white=None) -> Camera:
     """The micro-lens grid of ``image`` by :func:`holo2d.calibrate.calibrate`, logged.
 
-    A detection whose confidence is below :data:`UNCERTAIN` is reported as a
-    warning that names the grid found and how to check or override it
-    (:func:`warn_if_uncertain`).
+    ``given`` (camera keys, e.g. ``{"pitch_x": 74.7}``) is a prior: held
+    fixed, the rest detected; ``white`` is a white image of the same camera.
+    What was given and what was detected is logged (``-v``).  A detection
+    whose confidence is below :data:`UNCERTAIN` is reported as a warning
+    that names the grid found and how to check or override it
+    (:func:`warn_if_uncertain`), and the other candidate the image supports
+    best with the options that choose it.
     """
     from holo2d.calibrate import calibrate
 
-    cal = calibrate(image)
+    cal = calibrate(image, white=white, given=given)
+    d = cal.diagnostics
+    if d.get("given"):
+        log.info("camera given: %s; detected: %s", ", ".join(d["given"]),
+                 ", ".join(d["detected"]) or "nothing")
     log.info("detected camera: %s (confidence %.2f)", cal.camera.to_dict(), cal.confidence)
     warn_if_uncertain(cal)
+    alt = d.get("family", {}).get("alternative")
+    if cal.confidence < UNCERTAIN and alt:
+        log.warning("warning: the other candidate grid is pitch %.3f x %.3f px, %s; choose it with %s",
+                    alt["pitch_x"], alt["pitch_y"], alt["grid"], alt["option"])
     return cal.camera
-
 
 def check_options(method: str, patch=None, **options) -> dict:
     """The parameters ``method`` is called with; InputError for a missing or foreign one.

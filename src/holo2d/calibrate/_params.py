@@ -23,6 +23,9 @@ _LAG_RANGE = (0.6, 1.5)
 _SCALE_RANGE = (0.62, 1.65)
 #: whitened log power a lattice peak needs to count as micro-lens structure
 _PEAK_MIN = 4.0
+#: a coarser lattice's first-shell peaks need this fraction of the strength of the lattice found
+#: (:func:`holo2d.calibrate.candidates._fundamental`)
+_SUB_PEAK = 0.5
 #: cut energy (:func:`_cut_energy`) below which a periodic image is a texture, not micro-images
 _CUT_ENERGY_MIN = 0.015
 #: floor of the relative scatter of the harmonic estimates of one feature (:func:`_robust_mean`)
@@ -60,3 +63,16 @@ _ANGLE_OFF = 0.75
 _PROFILE_SAMPLES = 2.5e5
 #: offset of the log intensity, relative to the mean
 _LOG_EPS = 0.05
+#: micro-images averaged into the mean micro-image of the aperture model
+_APERTURE_CELLS = 150
+#: a dark gap is darker than this fraction of the brightest ring of the mean micro-image
+_GAP_DARK = 0.3
+#: ... and falls there within this fraction of the inscribed radius (20 to 80 % of the drop)
+_GAP_EDGE = 0.15
+#: samples of the vignetting profile over rho = r / aperture_radius in [0, 1]
+_PROFILE_POINTS = 9
+#: support margin of the lens lattice over its best rival from which the confidence factor is 1
+_RIVAL_MARGIN = 6.0
+#: a rival with this support, and at least _RIVAL_CLOSE of the lens lattice's, makes the grid ambiguous
+_RIVAL_MIN = 8.0
+_RIVAL_CLOSE = 0.5

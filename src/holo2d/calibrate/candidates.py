@@ -13,8 +13,9 @@ from holo2d.errors import InputError
 from holo2d.calibrate._params import (
     MIN_PITCH, MIN_SIDE, _ALT_CELLS, _ANGLE_OFF, _ANGLE_STEPS, _COARSE_RATIO, _CUT_CELLS,
     _CUT_ENERGY_MIN, _FAMILY, _FAMILY_COARSE, _HARMONIC_MARGIN, _LAG_RANGE, _LATTICE_PEAKS,
-    _LOG_EPS, _PEAK_MIN, _PROFILE_SAMPLES, _RIVAL, _SAMPLES, _SCALE_RANGE)
+    _LOG_EPS, _PEAK_MIN, _SUB_PEAK, _PROFILE_SAMPLES, _RIVAL, _SAMPLES, _SCALE_RANGE)
 from holo2d.calibrate.lattice import (
+    _coarser,
     _camera_params, _canonical, _directions, _fit_basis, _parallel, _recip, _regular)
 from holo2d.calibrate.spectra import (
     _block_gray, _dtft_peaks, _lattice_angle, _log, _mean_free, _refine_basis, _spectrum, _welch,
@@ -41,6 +42,7 @@ def _dominant_lattice(a: np.ndarray):
     yy, xx = np.mgrid[-c:T - c, -c:T - c]
     r = np.hypot(yy, xx)
     mask = (r < 5.0) | (r > T / MIN_PITCH) | (yy < 0) | ((yy == 0) & (xx <= 0))
+    lw_all = Lw.copy()
     Lw[mask] = Lw[~mask].min()
     pk = peak_local_max(Lw, min_distance=1, num_peaks=60, exclude_border=False)
     if len(pk) == 0:
@@ -102,7 +104,7 @@ def _dominant_lattice(a: np.ndarray):
     for sc, grid, mem, a1, more in [c + (False,) for c in cands] + [c + (True,) for c in extra]:
         if len(mem) < 2:
             continue
-        fam = basis(grid, mem, a1)
+        fam = _fundamental(lw_all, basis(grid, mem, a1))
         if first is None:
             first = fam
         # a lattice of the other grid type, much coarser than the strongest one, may be the
@@ -114,6 +116,48 @@ def _dominant_lattice(a: np.ndarray):
         if all(f[1] != grid or not 0.7 < fam[3] / f[3] < 1.4 for f in out):
             out.append(fam)
     return [f[:3] for f in out]
+
+
+def _peak_at(Lw: np.ndarray, g: np.ndarray, radius: float = 1.5) -> float:
+    """Highest value of a (fftshifted, T x T) whitened spectrum within ``radius`` bins of g."""
+    T = Lw.shape[0]
+    c = T // 2
+    fx, fy = c + g[0] * T, c + g[1] * T
+    ri = int(math.ceil(radius))
+    ys = np.arange(int(round(fy)) - ri, int(round(fy)) + ri + 1)
+    xs = np.arange(int(round(fx)) - ri, int(round(fx)) + ri + 1)
+    ok = np.hypot(ys[:, None] - fy, xs[None, :] - fx) <= radius
+    sub = Lw[np.clip(ys, 0, T - 1)[:, None], np.clip(xs, 0, T - 1)[None, :]]
+    return float(sub[ok].max())
+
+
+def _fundamental(Lw: np.ndarray, fam):
+    """The family ``(A, grid, strength, period)``, or the coarsest lattice of the same grid
+    type above it (:func:`holo2d.calibrate.lattice._coarser`) that the spectrum supports.
+
+    The strongest peaks of a lattice need not be its first shell: the spectrum of
+    circular micro-images with dark gaps is the disc's, ``J1(2 pi r |g|) / (r |g|)``,
+    which nearly vanishes on the first shell of a hexagonal grid when the discs
+    almost touch, and then the second shell (a lattice ``sqrt(3)`` times finer,
+    turned by 30 degrees) is the strongest.  A coarser lattice is taken where every
+    one of its first-shell vectors that ``A``'s lattice lacks is a peak of at least
+    ``max(_PEAK_MIN, _SUB_PEAK * strength)``: then ``A``'s lattice misses lens
+    harmonics the image shows.
+    """
+    A, grid, strength, period = fam
+    T = Lw.shape[0]
+    for _ in range(2):
+        for name, C, extra in _coarser(A, grid):
+            if not extra or min(np.linalg.norm(g) for g in extra) * T < 5.0:
+                continue
+            heights = [_peak_at(Lw, g) for g in extra]
+            if min(heights) >= max(_PEAK_MIN, _SUB_PEAK * strength):
+                A, strength = C, min(heights)
+                period = 1.0 / min(float(np.linalg.norm(g)) for g in extra)
+                break
+        else:
+            break
+    return A, grid, strength, period
 
 
 def _invalidate(r: np.ndarray, bottom: int, top: int, right: int, left: int, value=np.inf) -> None:

@@ -168,3 +168,62 @@ def _grid_angle(A: np.ndarray, grid: str) -> float:
     _, _, rot = _camera_params(_canonical(A, grid), grid)
     per = 90.0 if grid == "square" else 60.0
     return (rot + per / 2) % per - per / 2
+
+
+#: sublattices of the same grid type (integer matrices ``N``, the sublattice basis ``A @ N``),
+#: with their scale: a lens grid read on one of its shells looks like the finer lattice
+_SUBLATTICES = {
+    "hex": (("sqrt(3), turned 30 degrees", np.array([[1, -1], [1, 2]])), ("2", 2 * np.eye(2, dtype=int))),
+    "square": (("sqrt(2), turned 45 degrees", np.array([[1, -1], [1, 1]])), ("2", 2 * np.eye(2, dtype=int))),
+}
+
+
+def _coarser(A: np.ndarray, grid: str):
+    """The coarser lattices of the same grid type that hold every point of ``A``'s lattice
+    in their reciprocal lattice: ``[(name, basis, extra), ...]``.
+
+    ``extra`` are the first-shell reciprocal vectors of the coarser lattice
+    (one of each +- pair) that are *not* reciprocal vectors of ``A``: where
+    the image has no peak there, the coarser lattice explains nothing more
+    than ``A`` does.  For hexagonal grids the index-3 lattice ``sqrt(3)``
+    times coarser, turned by 30 degrees (a lens grid of circular
+    micro-images whose first harmonic nearly vanishes, a Bessel zero of the
+    disc, is read on its second shell: that lattice), and the one twice as
+    coarse; for square grids the index-2 one ``sqrt(2)`` times coarser,
+    turned by 45 degrees, and twice as coarse.
+    """
+    A = _canonical(A, grid)
+    out = []
+    for name, N in _SUBLATTICES[grid]:
+        C = _canonical(A @ N, grid)
+        Bc = _recip(C)
+        extra = []
+        for n in _first_shell(Bc):
+            g = Bc @ np.asarray(n, float)
+            m = A.T @ g                     # coordinates in A's reciprocal basis
+            if np.abs(m - np.round(m)).max() > 1e-6:
+                extra.append(g)
+        out.append((name, C, extra))
+    return out
+
+
+def _related(A: np.ndarray, grid: str):
+    """The lattices a lens grid is mistaken for: ``[(factor, turn, basis), ...]``.
+
+    Scaled by ``sqrt(3) / 2``, ``2 / sqrt(3)``, ``1 / 2``, ``2``, ``sqrt(3)``,
+    ``1 / sqrt(3)`` (hexagonal grids; the ``sqrt(3)`` family turned by 30
+    degrees, where the lattice's shells lie) or ``1 / 2``, ``2``,
+    ``sqrt(2)``, ``1 / sqrt(2)`` (square grids, the last two turned by 45
+    degrees), and ``sqrt(3) / 2`` / ``2 / sqrt(3)`` of the same turn.  The
+    factor multiplies the pitch.
+    """
+    if grid == "hex":
+        r3 = math.sqrt(3)
+        table = ((r3 / 2, 30.0), (2 / r3, 30.0), (r3 / 2, 0.0), (2 / r3, 0.0), (0.5, 0.0), (2.0, 0.0),
+                 (r3, 30.0), (1 / r3, 30.0))
+    else:
+        r2 = math.sqrt(2)
+        table = ((0.5, 0.0), (2.0, 0.0), (r2, 45.0), (1 / r2, 45.0),
+                 (math.sqrt(3) / 2, 0.0), (2 / math.sqrt(3), 0.0))
+    px, py, rot = _camera_params(_canonical(A, grid), grid)
+    return [(f, turn, _canonical(_lattice(px * f, py * f, rot + turn, grid), grid)) for f, turn in table]

@@ -2,6 +2,7 @@
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -11,9 +12,10 @@ from holo2d.camera import Camera
 from holo2d.errors import InputError
 from holo2d.calibrate._params import MIN_SIDE, _ALT_ROTATION, _PEAK_MIN
 from holo2d.calibrate.candidates import _candidate, _central, _dominant_lattice, _ranked
-from holo2d.calibrate.confidence import _confidence
+from holo2d.calibrate.confidence import _ambiguity, _coarser_rival, _confidence, _family_factor, _rivals
 from holo2d.calibrate.inversion import _neighbour_shift
-from holo2d.calibrate.lattice import _camera_params, _grid_angle
+from holo2d.calibrate.aperture import aperture_model
+from holo2d.calibrate.lattice import _camera_params, _canonical, _grid_angle, _lattice, _recip
 from holo2d.calibrate.offset import _centre, _offset
 from holo2d.calibrate.refine import _refined
 from holo2d.calibrate.spectra import _block_gray, _log
@@ -69,7 +71,39 @@ def _check(image, what="image") -> np.ndarray:
     return a
 
 
-def calibrate(image, white=None) -> Calibration:
+#: the camera keys a user can give as a prior (:func:`calibrate`'s ``given``)
+GIVEN_KEYS = ("pitch_x", "pitch_y", "offset_x", "offset_y", "rotation", "grid", "inverted", "crop",
+              "rotate180", "aperture_radius", "vignetting")
+
+
+def _given(given) -> dict:
+    """The prior as a dict of camera keys (``pitch`` means both pitches), checked."""
+    if given is None:
+        return {}
+    if isinstance(given, Camera):
+        return given.to_dict()
+    d = {k: v for k, v in dict(given).items() if v is not None}
+    if "pitch" in d:
+        p = d.pop("pitch")
+        d.setdefault("pitch_x", p)
+        if d.get("grid", "square") != "hex":
+            d.setdefault("pitch_y", p)
+    d.pop("confidence", None)
+    unknown = sorted(set(d) - set(GIVEN_KEYS))
+    if unknown:
+        raise InputError(f"unknown camera keys {unknown}; expected some of {list(GIVEN_KEYS)}")
+    if ("offset_x" in d) != ("offset_y" in d):
+        raise InputError("give both offset_x and offset_y (--offset X,Y), or neither")
+    if "pitch_y" in d and "pitch_x" not in d:
+        raise InputError("pitch_y needs pitch_x too (--pitch-x); or give --pitch")
+    # the values are checked as the camera checks them
+    Camera(pitch_x=d.get("pitch_x", 10.0), pitch_y=d.get("pitch_y"), rotation=d.get("rotation", 0.0),
+           grid=d.get("grid", "square"), crop=d.get("crop", (0, 0, 0, 0)),
+           aperture_radius=d.get("aperture_radius"), vignetting=d.get("vignetting", ()))
+    return d
+
+
+def calibrate(image, white=None, given=None) -> Calibration:
     """Detect the micro-lens grid of a raw holoscopic image.
 
     Parameters
@@ -80,21 +114,32 @@ def calibrate(image, white=None) -> Calibration:
         A white / flat-field image of the same camera: the lens grid is then
         measured on it (its vignetting shows every micro-image) and only the
         inversion on ``image``.
+    given : dict or Camera, optional
+        What is known of the camera (a prior): any of :data:`GIVEN_KEYS`
+        (``pitch`` for both pitches).  Given keys are held fixed and the
+        others detected: with a pitch alone, the offset, rotation, grid,
+        inversion and aperture are still measured (with the pitch fixed, the
+        rotation refined and the offset read on the boundaries of that
+        lattice).  A given ``crop`` / ``rotate180`` is applied first and the
+        offset refers to that image, as in SPEC §2.
 
     Returns
     -------
     Calibration
         ``camera`` (``crop`` = window of complete micro-images, offset in the
-        cropped image), ``confidence`` in [0, 1] and ``diagnostics``.
+        cropped image), ``confidence`` in [0, 1] and ``diagnostics``
+        (``given`` and ``detected`` list the keys).
 
     Raises
     ------
     InputError
-        The image is too small, constant, or shows no micro-lens grid.
+        The image is too small, constant, or shows no micro-lens grid; or
+        the grid is ambiguous (two lattices explain the image about as well:
+        the message names both and the option that chooses one).
 
     Notes
     -----
-    See the module docstring for the method and the trap of the content
+    See the package docstring for the method and the trap of the content
     repeat ``p (1 +- M / p)``.
 
     Examples
@@ -106,15 +151,27 @@ def calibrate(image, white=None) -> Calibration:
     (31.3, 'square', False)
     """
     t_start = time.perf_counter()
+    prior = _given(given)
     a = _check(image)
-    h, w = a.shape[:2]
     src = a
     if white is not None:
         src = _check(white, "white image")
-        if src.shape[:2] != (h, w):
+        if src.shape[:2] != a.shape[:2]:
             raise InputError(f"white image is {src.shape[1]}x{src.shape[0]} px but the raw image is "
-                             f"{w}x{h} px; give the white image of the same camera")
-    diag: dict = {"shape": [h, w]}
+                             f"{a.shape[1]}x{a.shape[0]} px; give the white image of the same camera")
+    raw_shape = a.shape[:2]
+    if prior.get("crop") or prior.get("rotate180"):
+        from holo2d.preprocess import crop as crop_image
+        from holo2d.preprocess import rotate180 as rotate_image
+        window = tuple(prior.get("crop", (0, 0, 0, 0)))
+
+        def pre(x):
+            x = crop_image(x, window)
+            return rotate_image(x) if prior.get("rotate180") else x
+        a = _check(pre(a))
+        src = a if white is None else _check(pre(src), "white image")
+    h, w = a.shape[:2]
+    diag: dict = {"shape": [h, w], "given": sorted(prior)}
     # NaN, infinity and constant images are refused on a sparse sample (cheap);
     # the block-averaged image below sees every pixel again
     sample = _block_gray(src[::max(1, h // 512), ::max(1, w // 512)], 1)
@@ -134,6 +191,8 @@ def calibrate(image, white=None) -> Calibration:
     if white is not None:
         families = families[:1]
     families = [f for k, f in enumerate(families) if not k or abs(_grid_angle(f[0], f[1])) <= _ALT_ROTATION]
+    if "grid" in prior:
+        families = _of_grid(families, prior["grid"])
     several = len(families) > 1
     tried = []
     for k, (A_dom, grid, _) in enumerate(families):
@@ -154,6 +213,8 @@ def calibrate(image, white=None) -> Calibration:
     # the best candidate first; where its refinement finds no lens harmonics (a fine
     # texture that outscored the lens grid), the next
     order = _ranked(tried) if white is None else tried[:1]
+    if "pitch_x" in prior:
+        order = _by_pitch(order, prior["pitch_x"])
     t_refine = 0.0
     for n_try, cand in enumerate(order):
         try:
@@ -161,6 +222,8 @@ def calibrate(image, white=None) -> Calibration:
                 k = cand["family"]
                 cand = dict(_candidate(src, families[k][0], families[k][1], white is None), family=k,
                             evidence=cand["evidence"], whole=True)
+            if "pitch_x" in prior or "rotation" in prior:
+                cand = _held(cand, prior, white is None)
             t_r = time.perf_counter()
             try:
                 refined = _refined(src, cand, white is None)
@@ -178,18 +241,61 @@ def calibrate(image, white=None) -> Calibration:
                                          round(c["evidence"], 3)] for c in tried])
     diag["lens_scale"] = cand["scale"] if white is None else {"t": 1.0, "evidence": "white image",
                                                               "prominence": float("nan")}
+    if "pitch_x" in prior:
+        diag["lens_scale"] = dict(diag["lens_scale"], evidence="given pitch")
     t2 = time.perf_counter()
-    A2, B2, lines, ell_w, rinfo, bp, sp, (X0, Y0) = refined
-    px_s, py_s, rot = _camera_params(A2, grid)
-    diag["refine"] = {"block": bp, "directions": rinfo}
+    t_f, switched = 0.0, None
+    while True:
+        A2, B2, lines, ell_w, rinfo, bp, sp, (X0, Y0) = refined
+        px_s, py_s, rot = _camera_params(A2, grid)
+        diag["refine"] = {"block": bp, "directions": rinfo}
+        # the prior holds: the given pitch and rotation replace the refined ones
+        if "pitch_x" in prior:
+            px_s = prior["pitch_x"] / bp
+            py_s = prior.get("pitch_y", prior["pitch_x"] * (math.sqrt(3) / 2 if grid == "hex" else 1.0)) / bp
+        rot = float(prior.get("rotation", rot))
+        B2 = _recip(_lattice(px_s, py_s, rot, grid))
+        t_r = time.perf_counter()
+        family = _rivals(lines, ell_w, _recip(B2), grid)
+        t_f += time.perf_counter() - t_r
+        up = _coarser_rival(family) if "pitch_x" not in prior and switched is None else None
+        if up is None:
+            break
+        # a coarser lattice holding this one shows the harmonics this one lacks: it is the
+        # lens grid (this one its second shell, or half of it); refined once more
+        switched = [round(up[0], 4), up[1], round(_camera_params(up[2], grid)[0] * bp, 3)]
+        key = "A1" if white is None else "As"
+        cand = dict(cand, **{key: _canonical(up[2] * bp / cand["b"], grid)})
+        t_r = time.perf_counter()
+        try:
+            refined = _refined(src, cand, white is None)
+        finally:
+            t_refine += time.perf_counter() - t_r
+    t_r = time.perf_counter()
+    diag["family"] = {"support": round(family["support"], 2), "factor": round(_family_factor(family), 3),
+                      "switched_to": switched,
+                      "rivals": [[round(f, 4), turn, round(_camera_params(R, grid)[0] * bp, 3), round(s, 2),
+                                  round(ar, 3), dec, holds] for f, turn, R, s, ar, dec, holds in family["rivals"]]}
+    rival = _ambiguity(family) if "pitch_x" not in prior else None
+    if rival is not None:
+        raise InputError(_ambiguous_message(px_s * bp, grid, rival, bp))
+    best = max((r for r in family["rivals"] if r[5]), key=lambda r: r[3], default=None)
+    if best is not None:
+        diag["family"]["alternative"] = _alternative(best, grid, bp)
+    t_f += time.perf_counter() - t_r
+    diag["seconds_rivals"] = round(t_f, 3)
 
     # ---- 5. offset: boundaries (cut lines) or bright centres (intensity)
-    c_s, used = _offset(lines, ell_w, B2, grid, prefer_intensity=white is not None)
-    diag["offset_from"] = used
-    if c_s is None:
-        c_s = _centre(_log(sp), B2, 0.0)
-        diag["offset_from"] = "intensity fundamental"
-    c = c_s * bp + np.array([X0, Y0], float)
+    if "offset_x" in prior:
+        c = np.array([prior["offset_x"], prior["offset_y"]], float)
+        diag["offset_from"] = "given"
+    else:
+        c_s, used = _offset(lines, ell_w, B2, grid, prefer_intensity=white is not None)
+        diag["offset_from"] = used
+        if c_s is None:
+            c_s = _centre(_log(sp), B2, 0.0)
+            diag["offset_from"] = "intensity fundamental"
+        c = c_s * bp + np.array([X0, Y0], float)
     cam = Camera(pitch_x=px_s * bp, pitch_y=py_s * bp, offset_x=float(c[0]), offset_y=float(c[1]),
                  rotation=rot, grid=grid)
     k0, l0, _, _ = cam.complete_range((h, w))
@@ -200,19 +306,95 @@ def calibrate(image, white=None) -> Calibration:
     # ---- 6. inversion from the disparity between neighbours
     shifts = _neighbour_shift(a, cam)
     m_est = float(np.mean([sft for sft, _ in shifts]))
-    cam = cam.replace(inverted=bool(m_est > 0))
+    cam = cam.replace(inverted=bool(prior.get("inverted", m_est > 0)))
     diag["disparity"] = {"M": round(abs(m_est), 3), "per_direction": [[round(x, 3), round(y, 3)] for x, y in shifts]}
     content = max(px_d, py_d) if grid == "square" else px_d
     diag["content_repeat_vs_pitch"] = round(content / cam.pitch_x, 4)
 
+    # ---- the lens aperture: radius and vignetting profile (the white image where given)
+    t_inv = time.perf_counter()
+    if "aperture_radius" in prior:
+        cam = cam.replace(aperture_radius=prior["aperture_radius"], vignetting=tuple(prior.get("vignetting", ())))
+        diag["aperture"] = {"from": "given"}
+    else:
+        radius, profile, ainfo = aperture_model(src, cam)
+        cam = cam.replace(aperture_radius=radius, vignetting=profile)
+        diag["aperture"] = ainfo
+    t_ap = time.perf_counter()
+
     # ---- 7. crop window of complete micro-images
     from holo2d.preprocess import complete_window
-    cam = complete_window(cam, (h, w))
+    cam = cam.replace(crop=tuple(prior.get("crop", (0, 0, 0, 0))), rotate180=bool(prior.get("rotate180", False)))
+    cam = complete_window(cam, raw_shape)
     up, down, left, right = cam.crop
-    diag["micro_images"] = list(cam.complete_range((h - up - down, w - left - right))[2:])
+    diag["micro_images"] = list(cam.complete_range((raw_shape[0] - up - down, raw_shape[1] - left - right))[2:])
     t4 = time.perf_counter()
     diag["seconds"] = {"lattice": round(t2 - t_start - t_refine, 3), "candidates": len(tried),
-                       "refine": round(t3 - t2 + t_refine, 3), "inversion_crop": round(t4 - t3, 3),
-                       "total": round(t4 - t_start, 3)}
+                       "refine": round(t3 - t2 + t_refine, 3), "inversion_crop": round(t4 - t3 - (t_ap - t_inv), 3),
+                       "aperture": round(t_ap - t_inv, 3), "total": round(t4 - t_start, 3)}
+    diag["detected"] = [k for k in ("pitch_x", "pitch_y", "offset_x", "offset_y", "rotation", "grid", "inverted",
+                                    "aperture_radius", "vignetting") if k not in prior]
     conf = _confidence(diag, shifts)
     return Calibration(camera=cam, confidence=conf, diagnostics=diag)
+
+
+def _of_grid(families, grid: str):
+    """The candidate families of a given grid type; the strongest family turned into one
+    (its row direction and period) where none is."""
+    same = [f for f in families if f[1] == grid]
+    if same:
+        return same
+    A, g0, s = families[0]
+    px, _, rot = _camera_params(_canonical(A, g0), g0)
+    return [(_lattice(px, px * (math.sqrt(3) / 2 if grid == "hex" else 1.0), rot, grid), grid, s)]
+
+
+def _by_pitch(order, pitch: float):
+    """The candidates, those whose lens lattice is within 3 % of the given pitch first."""
+    def off(c):
+        p = _camera_params(c["A1"] * c["b"], c["grid"])[0] if "A1" in c else _camera_params(
+            c["As"] * c["b"], c["grid"])[0]
+        return abs(math.log(p / pitch)) > 0.03
+    return sorted(order, key=off)
+
+
+def _held(cand: dict, prior: dict, lens: bool) -> dict:
+    """The candidate with the given pitch (and rotation) as the start of the refinement.
+
+    The direction of the detected lens lattice (or of the dominant lattice of a
+    white image) is kept where no rotation is given; a given rotation that
+    is not the lattice's own (mod 90 or 60 degrees) is taken as the nearest
+    turn of it.
+    """
+    grid, b = cand["grid"], cand["b"]
+    key = "A1" if lens else "As"
+    px, py, rot = _camera_params(_canonical(cand[key], grid), grid)
+    if "pitch_x" in prior:
+        px = prior["pitch_x"] / b
+        py = prior.get("pitch_y", prior["pitch_x"] * (math.sqrt(3) / 2 if grid == "hex" else 1.0)) / b
+    if "rotation" in prior:
+        rot = float(prior["rotation"])
+    A = _canonical(_lattice(px, py, rot, grid), grid)
+    out = dict(cand, **{key: A})
+    if not lens:
+        out["Bs"] = _recip(A)
+    return out
+
+
+def _alternative(rival, grid: str, bp: int) -> dict:
+    """A rival lattice (:func:`holo2d.calibrate.confidence._rivals`) as camera keys and options."""
+    f, turn, R, support = rival[:4]
+    px, py, rot = _camera_params(R, grid)
+    px, py = px * bp, py * bp
+    option = f"--pitch {px:.3f} --grid {grid}" + (f" --rotation {rot:.2f}" if turn else "")
+    return {"pitch_x": round(px, 3), "pitch_y": round(py, 3), "rotation": round(rot, 3), "grid": grid,
+            "support": round(support, 2), "option": option}
+
+
+def _ambiguous_message(pitch: float, grid: str, rival, bp: int) -> str:
+    """The one line of an ambiguity that the image cannot settle."""
+    alt = _alternative(rival, grid, bp)
+    return (f"the micro-lens grid is ambiguous: a {grid} grid of pitch {pitch:.3f} px and one of "
+            f"{alt['pitch_x']:.3f} px (x {rival[0]:.4g}{', turned %g degrees' % rival[1] if rival[1] else ''}) "
+            f"explain the image about as well; choose one with --pitch {pitch:.3f} --grid {grid} "
+            f"or {alt['option']}")
