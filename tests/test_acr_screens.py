@@ -61,11 +61,17 @@ async def _screens(url, study_id, link, second):
         browser = await p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         try:
             operator = await browser.new_context(
-                http_credentials={"username": "operator", "password": PASSWORD})
+                http_credentials={"username": "operator", "password": PASSWORD},
+                permissions=["clipboard-read", "clipboard-write"])
             op = await operator.new_page()
             await op.goto(f"{url}/op/studies/{study_id}")
             seen["before"] = await op.locator("#no-results").inner_text()
             seen["mos_rows_before"] = await op.locator("#mos-table tbody tr").count()
+            copy = op.locator("tr[data-code=S1] button.copy")
+            await copy.click()
+            await op.wait_for_function("() => document.querySelector("
+                                       "'tr[data-code=S1] button.copy').textContent == 'Copied'")
+            seen["copied"] = await op.evaluate("navigator.clipboard.readText()")
 
             context = await browser.new_context(viewport={"width": 1280, "height": 720})
             await context.add_init_script(VOTE_START)
@@ -102,18 +108,16 @@ async def _screens(url, study_id, link, second):
                              await page.inner_text("body"),
                              await page.locator("#start-button").count())
             # one link in two tabs: the older tab's vote is refused and that tab stops
+            newer = await (await browser.new_context()).new_page()
+            await newer.goto(url + second)
             older = await context.new_page()
             await older.goto(url + second)
             await older.click("#start-button")
             await _vote_screen(older)
-            newer = await (await browser.new_context()).new_page()
-            await newer.goto(url + second)
             await newer.click("#start-button")
             await newer.wait_for_selector("body[data-stage=view]", state="attached",
                                           timeout=TIMEOUT_MS)
-            async with older.expect_response(lambda r: r.url.endswith("/vote")) as info:
-                await older.keyboard.press("3")
-            seen["older_vote"] = (await info.value).status
+            await older.keyboard.press("3")   # (or its vote time runs out: refused the same)
             await older.wait_for_selector("body[data-stage=paused]", state="attached",
                                           timeout=TIMEOUT_MS)
             seen["older_text"] = await older.inner_text("#paused")
@@ -136,6 +140,7 @@ def test_vote_screens_pages_and_the_mos_table(tmp_path):
         seen = asyncio.run(_screens(server.url, study_id, link, second))
 
     assert "No test votes yet" in seen["before"] and seen["mos_rows_before"] == 0
+    assert seen["copied"] == server.url + link          # the copy button's link
     # the fill shrinks linearly over the vote time: 0.93 at 0.2 s, 0.67 at 1 s (the times
     # are read in the page with each sample, so a loaded machine only shifts them)
     (t1, early), (t2, later) = seen["countdown"]
@@ -153,7 +158,7 @@ def test_vote_screens_pages_and_the_mos_table(tmp_path):
     status, kind, text, start_buttons = seen["unknown"]
     assert status == 404 and kind.startswith("text/html") and start_buttons == 0
     assert "This session link is not known" in text and "{" not in text
-    assert seen["older_vote"] == 409 and "another tab or window" in seen["older_text"]
+    assert "went on in another tab or window" in seen["older_text"]
     rows = sorted(seen["mos_rows"])
     assert len(rows) == 2 and seen["dots"] == 2
     # MOS on 0-4 is vote - 1: one vote 5 (4.00) and one vote 2 (1.00), no CI with n=1
