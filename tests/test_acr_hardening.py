@@ -174,6 +174,15 @@ def test_ids_out_of_range_give_422_with_one_line(env, path):
     assert env["client"].get("/op/studies/9223372036854775807", auth=AUTH).status_code == 404
 
 
+def test_forms_posted_to_ids_out_of_range_give_422(env):
+    create(env)
+    for path in ("/op/studies/{big}/subjects", "/op/studies/{big}/settings",
+                 "/op/studies/1/subjects/{big}/screening", "/op/studies/{big}/verify"):
+        r = env["client"].post(path.format(big=2**63), auth=AUTH, data=dict(
+            settings(), csrf=env["csrf"], code="S1", snellen_both=9, ishihara_read=17))
+        assert r.status_code == 422 and "9223372036854775807" in r.text, path
+
+
 def test_subject_ids_out_of_range_give_4xx(env):
     study_id = create(env)
     token = register(env, study_id, "S1")

@@ -8,8 +8,7 @@ import re
 
 import pytest
 
-from _acr_client import (AUTH, cast_vote, create, env, next_trial, play,  # noqa: F401
-                         post_settings, register, settings)
+from _acr_client import AUTH, create, env, play, post_settings, register, settings  # noqa: F401
 from holo2d.acr.chart import mos_chart
 
 

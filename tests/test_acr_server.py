@@ -7,7 +7,6 @@ import threading
 import time
 
 import httpx
-import pytest
 
 from _acr_helpers import Operator, ServerProcess, make_images
 

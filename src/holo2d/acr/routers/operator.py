@@ -17,11 +17,11 @@ from sqlalchemy import select
 from starlette.concurrency import run_in_threadpool
 
 from holo2d.acr import core
-from holo2d.acr.db import TEST, TRAINING, Study, Subject
-from holo2d.acr.deps import (LOGOUT_COOKIE, Ctx, DbId, DbSession, OperatorForm, UploadForm,
-                             field, get_image, get_study, page, require_operator,
-                             settings_from)
 from holo2d.acr.chart import mos_chart
+from holo2d.acr.db import TEST, TRAINING, Study, Subject
+from holo2d.acr.deps import (LOGOUT_COOKIE, MAX_DB_ID, Ctx, DbId, DbSession, OperatorForm,
+                             UploadForm, field, get_image, get_study, page, require_operator,
+                             settings_from)
 from holo2d.acr.export import mos_rows
 from holo2d.acr.images import MAX_IMAGE_BYTES, check_file, read_stored
 from holo2d.errors import InputError
@@ -80,7 +80,8 @@ def form_page(request: Request, session, status: int, message: str):
     if parts in (["op", "studies"], ["op", "studies", "upload"]):
         context = index_context(session)
         context["defaults"] = settings_from(form)
-    elif len(parts) == 4 and parts[3] in ("subjects", "settings") and parts[2].isdigit():
+    elif (len(parts) == 4 and parts[3] in ("subjects", "settings") and parts[2].isdigit()
+          and 1 <= int(parts[2]) <= MAX_DB_ID):
         try:
             context = study_context(request, session, int(parts[2]))
         except HTTPException:
