@@ -55,7 +55,7 @@ async def _vote_screen(page):
     return await page.evaluate("performance.now()")
 
 
-async def _screens(url, study_id, link, second):
+async def _screens(url, study_id, link, second, uploads):
     seen = {}
     async with playwright_api.async_playwright() as p:
         browser = await p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
@@ -72,6 +72,14 @@ async def _screens(url, study_id, link, second):
             await op.wait_for_function("() => document.querySelector("
                                        "'tr[data-code=S1] button.copy').textContent == 'Copied'")
             seen["copied"] = await op.evaluate("navigator.clipboard.readText()")
+            # the one create form, its upload button
+            await op.goto(f"{url}/op/")
+            form = op.locator("#create")
+            await form.locator("input[name=name]").fill("uploaded")
+            await form.locator("input[name=test]").set_input_files(uploads)
+            await form.locator("#create-from-upload").click()
+            await op.wait_for_url("**/op/studies/*")
+            seen["uploaded"] = await op.locator("#summary").inner_text()
 
             context = await browser.new_context(viewport={"width": 1280, "height": 720})
             await context.add_init_script(VOTE_START)
@@ -121,7 +129,7 @@ async def _screens(url, study_id, link, second):
             await older.wait_for_selector("body[data-stage=paused]", state="attached",
                                           timeout=TIMEOUT_MS)
             seen["older_text"] = await older.inner_text("#paused")
-            await op.reload()
+            await op.goto(f"{url}/op/studies/{study_id}")
             seen["mos_rows"] = await op.locator("#mos-table tbody tr").all_inner_texts()
             seen["dots"] = await op.locator("#mos-chart circle").count()
         finally:
@@ -137,10 +145,12 @@ def test_vote_screens_pages_and_the_mos_table(tmp_path):
                                    n_subjects=2)
         link, second = op.register(study_id, "S1"), op.register(study_id, "S2")
         op.close()
-        seen = asyncio.run(_screens(server.url, study_id, link, second))
+        uploads = sorted(str(p) for p in (tmp_path / "images" / "test").iterdir())
+        seen = asyncio.run(_screens(server.url, study_id, link, second, uploads))
 
     assert "No test votes yet" in seen["before"] and seen["mos_rows_before"] == 0
     assert seen["copied"] == server.url + link          # the copy button's link
+    assert seen["uploaded"].startswith("0 training images, 2 test images;")
     # the fill shrinks linearly over the vote time: 0.93 at 0.2 s, 0.67 at 1 s (the times
     # are read in the page with each sample, so a loaded machine only shifts them)
     (t1, early), (t2, later) = seen["countdown"]
