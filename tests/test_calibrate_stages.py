@@ -108,7 +108,7 @@ def test_a_given_pitch_holds_and_the_rest_is_detected():
     assert cal.camera.pitch_x == 29.4 and cal.camera.pitch_y == 29.4
     e = errors(cal.camera, s.camera)
     assert e["inverted"] and e["grid"] and e["rotation"] <= 0.05 and e["offset"] <= 0.3, e
-    assert cal.diagnostics["given"] == ["pitch_x", "pitch_y"]
+    assert cal.diagnostics["given"] == ["pitch_x"] and "pitch_y" not in cal.diagnostics["detected"]
     assert {"offset_x", "rotation", "grid", "inverted"} <= set(cal.diagnostics["detected"])
     held = calibrate(s.raw, given={"pitch": 29.4, "rotation": 0.0, "inverted": False})
     assert held.camera.rotation == 0.0 and not held.camera.inverted
@@ -179,3 +179,37 @@ def test_an_ambiguous_grid_is_one_line_naming_both_and_the_options(circular, mon
     msg = str(exc.value)
     assert "\n" not in msg and "ambiguous" in msg and "--pitch 32.0" in msg and "--grid hex" in msg
     assert "27.71" in msg                                      # the rival, sqrt(3) / 2 of the pitch, turned
+
+
+# ------------------------------------------------------------------ command lines
+@pytest.fixture(scope="module")
+def circular_file(circular, tmp_path_factory):
+    from holo2d.io import write_image
+    path = tmp_path_factory.mktemp("circ") / "raw.png"
+    write_image(path, circular[0].raw, bits=16)
+    return path
+
+
+def test_calibrate_saves_the_aperture_model_and_takes_a_prior(circular, circular_file, cli, capsys, tmp_path):
+    out = tmp_path / "cam.toml"
+    assert cli(["calibrate", circular_file, "--save-camera", out]) == 0
+    assert "radius" in capsys.readouterr().out
+    cam = Camera.load(out)
+    assert cam.aperture_radius == pytest.approx(15.2, abs=0.3) and len(cam.vignetting) == 9
+    assert cli(["calibrate", circular_file, "--json", "--pitch", 32.0, "--upright"]) == 0
+    import json
+    d = json.loads(capsys.readouterr().out)
+    assert d["pitch_x"] == 32.0 and d["grid"] == "hex" and d["inverted"] is False
+    assert errors(Camera.from_dict(d), circular[0].camera)["offset"] <= 0.3
+
+
+def test_extract_with_a_pitch_alone_detects_offset_and_rotation(circular, circular_file, cli, tmp_path, caplog):
+    """--pitch is a prior: the offset is not reset to pitch / 2 nor the rotation to 0."""
+    with caplog.at_level("INFO", logger="holo2d"):
+        assert cli(["extract", circular_file, "-o", tmp_path / "o.png", "--pitch", 32.0, "--grid", "hex",
+                    "--save-camera", tmp_path / "cam.toml", "--height", 60, "-v"]) == 0
+    cam = Camera.load(tmp_path / "cam.toml")
+    e = errors(cam, circular[0].camera)
+    assert cam.pitch_x == 32.0 and e["offset"] <= 0.3 and e["rotation"] <= 0.05, e
+    assert cam.aperture_radius == pytest.approx(15.2, abs=0.3)
+    assert "camera given: grid, pitch_x; detected: offset_x, offset_y, rotation, inverted" in caplog.text

@@ -70,16 +70,22 @@ def _camera_from_options(o):
         given.pop("confidence", None)
         if "pitch" in given:
             given.setdefault("pitch_x", given["pitch"])
-            given.setdefault("pitch_y", given.pop("pitch"))
+            if given.get("grid", "square") == "square":
+                given.setdefault("pitch_y", given["pitch"])
+            given.pop("pitch")
     if not given and not geometry and not o.get("white"):
         return None
-    if "pitch" in geometry:
-        given["pitch_x"] = given["pitch_y"] = geometry["pitch"]
     for key in ("pitch_x", "pitch_y", "rotation", "grid", "inverted", "rotate180"):
         if key in geometry:
             given[key] = geometry[key]
-    if given.get("grid") == "hex" and "pitch" in geometry and "pitch_y" not in geometry:
+    if "pitch" in geometry:
+        # both pitches on a square grid; on a hexagonal one (given or detected) p_x sqrt(3) / 2
+        given["pitch_x"] = geometry["pitch"]
         given.pop("pitch_y", None)
+        if given.get("grid") == "square":
+            given["pitch_y"] = geometry["pitch"]
+        if "pitch_y" in geometry:
+            given["pitch_y"] = geometry["pitch_y"]
     if "offset" in geometry:
         given["offset_x"], given["offset_y"] = _floats(geometry["offset"], 2, "--offset")
     if "crop" in geometry:

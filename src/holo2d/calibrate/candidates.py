@@ -152,7 +152,7 @@ def _fundamental(Lw: np.ndarray, fam):
                 continue
             heights = [_peak_at(Lw, g) for g in extra]
             if min(heights) >= max(_PEAK_MIN, _SUB_PEAK * strength):
-                A, strength = C, min(heights)
+                A = C        # its peaks (the finer lattice's among them) are the strength
                 period = 1.0 / min(float(np.linalg.norm(g)) for g in extra)
                 break
         else:

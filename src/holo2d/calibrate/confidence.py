@@ -35,6 +35,8 @@ def _confidence(diag, shifts) -> float:
         c_inv *= 0.3
     c_few = math.sqrt(min(1.0, min(diag["micro_images"]) / _FEW_CELLS))
     c_family = diag["family"]["factor"]
+    if "pitch_x" in diag.get("given", ()):
+        c_lens = c_family = 1.0         # the lens scale is the user's
     return float((c_grid * c_lens * c_fit * c_inv * c_family) ** 0.2 * c_few)
 
 

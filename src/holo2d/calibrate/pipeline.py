@@ -84,9 +84,10 @@ def _given(given) -> dict:
         return given.to_dict()
     d = {k: v for k, v in dict(given).items() if v is not None}
     if "pitch" in d:
+        # both pitches on a square grid; on a hexagonal one (given or detected) p_x sqrt(3) / 2
         p = d.pop("pitch")
         d.setdefault("pitch_x", p)
-        if d.get("grid", "square") != "hex":
+        if d.get("grid") == "square":
             d.setdefault("pitch_y", p)
     d.pop("confidence", None)
     unknown = sorted(set(d) - set(GIVEN_KEYS))
@@ -332,8 +333,9 @@ def calibrate(image, white=None, given=None) -> Calibration:
     diag["seconds"] = {"lattice": round(t2 - t_start - t_refine, 3), "candidates": len(tried),
                        "refine": round(t3 - t2 + t_refine, 3), "inversion_crop": round(t4 - t3 - (t_ap - t_inv), 3),
                        "aperture": round(t_ap - t_inv, 3), "total": round(t4 - t_start, 3)}
+    implied = {"pitch_y"} if "pitch_x" in prior else set()      # from the grid
     diag["detected"] = [k for k in ("pitch_x", "pitch_y", "offset_x", "offset_y", "rotation", "grid", "inverted",
-                                    "aperture_radius", "vignetting") if k not in prior]
+                                    "aperture_radius", "vignetting") if k not in prior and k not in implied]
     conf = _confidence(diag, shifts)
     return Calibration(camera=cam, confidence=conf, diagnostics=diag)
 
