@@ -85,11 +85,16 @@ def test_refocus_takes_shift_and_refuses_patch(cli, tmp_path, capsys):
     syn = plenoptic1_raw(micro_images=(12, 10))
     raw = tmp_path / "p1.png"
     write_image(raw, syn.raw, bits=16)
-    assert cli(["extract", raw, "-o", tmp_path / "o.png", "--pitch", 15, "--offset", "7.5,7.5",
+    syn.camera.save(tmp_path / "cam.toml")
+    assert cli(["extract", raw, "-o", tmp_path / "o.png", "--camera", tmp_path / "cam.toml",
                 "--method", "refocus", "--shift", 0.0, "--exposure", "raw", "-q"]) == 0
     lf = api.prepare(syn.raw, syn.camera)
     np.testing.assert_allclose(read_image(tmp_path / "o.png"), refocus(lf, shift=0.0),
                                atol=1 / 255)
+    # --shift without --method: the plenoptic 1.0 method is chosen, and takes it
+    assert cli(["extract", raw, "-o", tmp_path / "s.png", "--camera", tmp_path / "cam.toml",
+                "--shift", 0.0, "--exposure", "raw", "-q"]) == 0
+    np.testing.assert_array_equal(read_image(tmp_path / "s.png"), read_image(tmp_path / "o.png"))
     assert cli(["extract", raw, "-o", tmp_path / "p.png", "--method", "refocus", "--patch", 4]) == 2
     assert capsys.readouterr().err.strip() == ("holo2d: error: method 'refocus' chooses its own "
                                                "patch sizes; drop --patch")

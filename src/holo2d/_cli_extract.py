@@ -240,9 +240,12 @@ def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, r
     patches = _patches(patch)
     options = {k: v for k, v in (("aperture", aperture), ("bayer", bayer), ("shift", shift))
                if v is not None}
-    # a method's options are checked before anything is read (the automatic
-    # methods, DEFAULT and refocus, take no --patch either)
-    api.check_options(method or DEFAULT, None if patches is None else patches[0], **options)
+    # a method's options are checked before anything is read; without --method the
+    # method depends on the raw's optics, and neither automatic one takes --patch
+    if method is not None:
+        api.check_options(method, None if patches is None else patches[0], **options)
+    elif patches is not None:
+        api.check_options(DEFAULT, patches[0])
     if method is not None and patch_map and not api.get_method(method).has_patch_map:
         raise InputError(f"method '{method}' has no patch-size map; use dapbe, dme or dbe")
     if sequence:
