@@ -1,10 +1,12 @@
 """``holo2d batch``: the extraction of many raws on dask.distributed, resumable.
 
-One task per input file (a still raw or a whole holoscopic video) runs the same
-pipeline as ``holo2d extract`` (:func:`holo2d.api.prepare`,
-:func:`holo2d.api.render`, :func:`holo2d.sequence.extract_sequence` for a
-video) on a Dask worker.  Dask schedules, retries the tasks of a worker that
-died and reports progress; holo2d adds what a dataset needs around it:
+One task per input file (a still raw or a whole holoscopic video) runs the
+``holo2d extract`` command's own function on a Dask worker, with the batch's
+extract options (a video goes through its resumable
+:func:`holo2d.sequence.extract_sequence`), so a raw's outputs are those of
+``holo2d extract RAW -o OUT/<its path>``.  Dask schedules, retries the tasks
+of a worker that died and reports progress; holo2d adds what a dataset needs
+around it:
 
 * **inputs** are files, folders (walked recursively for raws and videos) and
   glob patterns; an output mirrors its input's path below the folder it was
@@ -455,14 +457,16 @@ def _outputs_exist(record: dict, out: Path) -> bool:
 
 
 class _Warnings(logging.Handler):
-    """Collects the holo2d warnings of one task (an uncertain grid detection, ...)."""
+    """Collects the holo2d warnings of this thread's task (an uncertain grid detection, ...)."""
 
     def __init__(self):
         super().__init__(logging.WARNING)
+        self.thread = threading.get_ident()
         self.lines = []
 
     def emit(self, record):
-        self.lines.append(record.getMessage().splitlines()[0])
+        if record.thread == self.thread:
+            self.lines.append(record.getMessage().splitlines()[0])
 
 
 def _one_line(exc: BaseException) -> str:
@@ -498,8 +502,8 @@ def run_task(job: BatchJob, settings: Settings, settings_json: dict, out: str,
         record.update(size=size, mtime_ns=mtime, key=key)
         if job.expect == key and job.expect is not None:
             return dict(record, status="skipped", outputs=None)   # the client keeps the rest
-        _single_thread()
-        written, cam = _extract(job, settings)
+        with _one_numba_thread():
+            written, cam = _extract(job, settings)
         record.update(status="done", error=None, camera=cam.to_dict(),
                       camera_source=_camera_source(job, settings),
                       outputs=[os.path.relpath(p, out_dir) for p in written])
@@ -526,10 +530,20 @@ def _camera_source(job: BatchJob, s: Settings) -> str:
     return "detected"
 
 
-def _single_thread() -> None:
-    """One numba thread per task: a worker's parallelism is its tasks (its nthreads)."""
+@contextlib.contextmanager
+def _one_numba_thread():
+    """One numba thread for this task: a worker's parallelism is its tasks (its nthreads).
+
+    numba's thread count is per thread; it is restored afterwards.  The output
+    does not depend on it (:mod:`holo2d.render.projection`).
+    """
     import numba
+    before = numba.get_num_threads()
     numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
 
 
 def _worker_name() -> str | None:
