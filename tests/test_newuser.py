@@ -168,6 +168,18 @@ def test_overwrite_rule_for_images_and_patch_maps(cli, raw, tmp_path, capsys):
     assert not new.exists() and pm.read_bytes() == b"old"
 
 
+def test_overwrite_rule_for_a_saved_camera(cli, raw, tmp_path, capsys):
+    toml = tmp_path / "cam.toml"
+    toml.write_text("old")
+    out = tmp_path / "o.png"
+    assert cli(["extract", raw, "-o", out, *SSPBE, "--save-camera", toml]) == 2
+    assert _err(capsys).startswith(f"holo2d: error: '{toml}' already exists; holo2d does not "
+                                   "overwrite it unless told")
+    assert not out.exists() and toml.read_text() == "old"
+    assert cli(["extract", raw, "-o", out, *SSPBE, "--save-camera", toml, "-y"]) == 0
+    assert Camera.load(toml).pitch_x == 15
+
+
 def test_overwrite_rule_for_sequence_folders(cli, tmp_path, capsys):
     frames = tmp_path / "frames"
     frames.mkdir()

@@ -248,6 +248,10 @@ def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, r
         api.check_options(DEFAULT, patches[0])
     if method is not None and patch_map and not api.get_method(method).has_patch_map:
         raise InputError(f"method '{method}' has no patch-size map; use dapbe, dme or dbe")
+    if save_camera:
+        from holo2d.io import check_new, check_output_path
+        check_output_path(save_camera, [raw], suffixes=None)
+        check_new(save_camera, overwrite)
     if sequence:
         _extract_sequence(raw, out, method, optics, opts, pov_xy, patches, options, height,
                           fit, int(bits), stereo, grid_views, view_step,
