@@ -125,7 +125,7 @@ def _first_image(raw):
               help="Output image (.png, .tif, .bmp); for a video or frame sequence RAW, "
                    "a folder or a video file (.mp4, .mkv, ...).")
 @click.option("-m", "--method", default=None,
-              help=f"ave, vsbe, sspe, sspbe, dme, dbe, dapbe, refocus, ... [default: {DEFAULT} "
+              help=f"ave, vsbe, sspe, sspbe, dme, dbe, dapbe, rpbe or refocus [default: {DEFAULT} "
                    "for plenoptic 2.0, refocus for plenoptic 1.0]")
 @click.option("--optics", type=click.Choice(["auto", "p1", "p2"]), default="auto", show_default=True,
               help="Plenoptic 1.0 (micro-images image the pupil: light-field microscopes, "
@@ -200,7 +200,7 @@ def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, r
 
     \b
     Examples:
-      holo2d extract raw.png -o out.png                       (detect grid, DAPBe)
+      holo2d extract raw.png -o out.png              (grid and optics detected, default method)
       holo2d extract raw.png -o out.png --pitch 75 --inverted --patch-map pm.png
       holo2d extract raw.png -o f.png --method sspbe --patch 6:14:0.5 --camera cam.toml
       holo2d extract raw.png -o s.png --camera cam.toml --stereo 6 --anaglyph
