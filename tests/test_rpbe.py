@@ -11,9 +11,9 @@ from holo2d.camera import Camera, light_field
 from holo2d.errors import InputError
 from holo2d.preprocess import preprocess
 from holo2d.render.dapbe import dapbe
-from holo2d.render.projection import nearest_micro_image, output_grid, project_blend
-from holo2d.render.rpbe import (edge_candidates, regularise_patch_sizes, rpbe,
-                                subpixel_patch_sizes)
+from holo2d.render.projection import project_blend
+from holo2d.render.rpbe import (choose_by_consistency, edge_patch_maps, regularise_patch_sizes,
+                                rpbe, subpixel_patch_sizes)
 from holo2d.synth import synthesize
 
 
@@ -107,42 +107,77 @@ def test_radial_gain_from_the_raw_finds_the_dark_gaps():
     np.testing.assert_allclose(g2, cam.aperture_gain(np.arange(g2.size) * step, 0.0))
 
 
-def test_lens_gain_and_reference_leave_the_thesis_kernel_unchanged_when_neutral():
+def test_a_neutral_lens_gain_leaves_the_thesis_kernel_unchanged():
     s, lf = scene("plane", grid="hex", aperture=0.0, pitch=24.0, micro_images=(12, 10))
-    plain = project_blend(lf, 6.0, aperture=0.5)
-    ones = project_blend(lf, 6.0, aperture=0.5, lens_gain=(np.ones(200), 0.25, 0.3))
+    plain, wp, vp = project_blend(lf, 6.0, aperture=0.5, return_weights=True,
+                                  return_variance=True)
+    ones, wo, vo = project_blend(lf, 6.0, aperture=0.5, lens_gain=(np.ones(200), 0.25, 0.3),
+                                 return_weights=True, return_variance=True)
     np.testing.assert_array_equal(plain, ones)
-    wide = project_blend(lf, 6.0, aperture=0.5, reference=plain, tau=1e6)
-    np.testing.assert_allclose(wide, plain, atol=1e-6)
-    with pytest.raises(InputError):
-        project_blend(lf, 6.0, reference=plain)          # no tau
+    np.testing.assert_array_equal(wp, wo)
+    np.testing.assert_allclose(vp, vo, atol=1e-9)
+    # a gain of one half everywhere: same image (corrected), half the weight
+    half, wh = project_blend(lf, 6.0, aperture=0.5, lens_gain=(np.full(200, 0.5), 0.25, 0.3),
+                             return_weights=True)
+    np.testing.assert_allclose(half, 2 * plain, rtol=1e-5)
+    np.testing.assert_allclose(wh, 0.5 * wp, rtol=1e-6)
 
 
-def test_nearest_micro_image_matches_brute_force():
-    for cam in (Camera(pitch_x=13.3, grid="hex", rotation=1.5), Camera(pitch_x=11.7, pitch_y=12.2)):
-        lf = light_field(np.zeros((140, 170), np.float32), cam)
-        shape = (57, 71)
-        idx = nearest_micro_image(lf, shape)
-        xs, ys = output_grid(lf, shape)
-        X, Y = np.meshgrid(xs, ys)
-        c = lf.centres.reshape(-1, 2)
-        d = (c[None, None, :, 0] - X[..., None]) ** 2 + (c[None, None, :, 1] - Y[..., None]) ** 2
-        np.testing.assert_array_equal(idx, d.argmin(axis=-1))
+def test_edge_maps_and_the_choice_by_consistency():
+    pm = np.full((6, 8), 7.0)
+    lo, hi, on = edge_patch_maps(pm)
+    assert not on.any() and (lo == pm).all() and (hi == pm).all()
+    pm[:, 4:] = 10.0
+    lo, hi, on = edge_patch_maps(pm)
+    assert on[:, 3:5].all() and not on[:, :3].any() and not on[:, 5:].any()
+    assert (lo[on] == 7.0).all() and (hi[on] == 10.0).all()
+    a = np.zeros((2, 2, 3), np.float32)
+    b = np.ones((2, 2, 3), np.float32)
+    var_a = np.array([[0.1, 0.2], [0.3, 0.0]])
+    var_b = np.array([[0.2, 0.2], [0.1, 0.0]])
+    w = np.ones((2, 2))
+    out = choose_by_consistency(a, var_a, w, b, var_b, w)
+    # lower variance wins, the front surface (b) on ties
+    np.testing.assert_array_equal(out[..., 0], [[0, 1], [1, 1]])
 
 
-def test_edge_candidates_only_near_depth_steps():
-    s, lf = scene("plane", grid="square", aperture=0.0, pitch=28.0, micro_images=(14, 10))
-    pm = np.full(lf.grid_shape, 7.0)
-    lo, hi = edge_candidates(lf, pm, (60, 84))
-    assert np.isnan(lo).all()
-    pm[:, 7:] = 10.0
-    lo, hi = edge_candidates(lf, pm, (60, 84))
-    at = ~np.isnan(lo)
-    assert at.any() and not at[:, :25].any()
-    assert set(np.unique(lo[at])) == {7.0} and set(np.unique(hi[at])) == {10.0}
+def test_rpbe_depth_edges_earn_their_place():
+    s, lf = scene("three_planes", grid="square", aperture=0.0, pitch=28.0, micro_images=(18, 14))
+    gt = s.gt()
+    assert psnr(rpbe(lf), gt) >= psnr(rpbe(lf, edges=False), gt) + 0.5
 
 
 def test_rpbe_refuses_micro_images_too_small_naming_the_methods_that_can():
     lf = light_field(np.random.default_rng(0).random((60, 60), np.float32), Camera(pitch_x=6))
     with pytest.raises(InputError, match="sspbe|ave"):
         rpbe(lf)
+
+
+def test_partial_blends_merge_into_the_whole_blend():
+    from holo2d.render.rpbe import merge_blends
+    s, lf = scene("plane", grid="hex", aperture=0.0, pitch=24.0, micro_images=(12, 10))
+    pm = np.full(lf.grid_shape, 6.0)
+    pm[:, 6:] = 7.5
+    mask = np.zeros(lf.grid_shape, bool)
+    mask[3:7, 4:9] = True
+    kw = dict(aperture=0.4, return_weights=True, return_variance=True)
+    img, w, var = project_blend(lf, pm, **kw)
+    m_img, m_var, m_w = merge_blends(project_blend(lf, pm, micro_images=~mask, **kw),
+                                     project_blend(lf, pm, micro_images=mask, **kw))
+    np.testing.assert_allclose(m_img, img, atol=2e-5)
+    np.testing.assert_allclose(m_w, w, rtol=1e-5)
+    np.testing.assert_allclose(m_var, var, atol=2e-5)
+
+
+def test_compiled_merge_and_choice_agree_with_the_numpy_ones():
+    from holo2d.render.rpbe import _merge_choose, merge_blends
+    rng = np.random.default_rng(3)
+    parts = [(rng.random((9, 7, 3), np.float32), rng.random((9, 7)).astype(np.float32) + 0.1,
+              rng.random((9, 7)).astype(np.float32) * 0.01) for _ in range(3)]
+    parts[1][1][0, 0] = 0.0
+    lo = merge_blends(parts[0], parts[1])
+    hi = merge_blends(parts[0], parts[2])
+    want = choose_by_consistency(lo[0], lo[1], lo[2], hi[0], hi[1], hi[2])
+    out = np.empty((9, 7, 3), np.float32)
+    _merge_choose(*[x for p in parts for x in p], out)
+    np.testing.assert_allclose(out, want, atol=1e-5)

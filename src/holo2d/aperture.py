@@ -111,7 +111,10 @@ def radial_gain(lf: LightField, step: float = GAIN_STEP, gain_min: float = GAIN_
     ok = np.isfinite(prof)
     if not ok.any():
         return np.ones(r.size), float(step), float(gain_min)
-    prof = np.where(ok, prof, 0.0)
+    # rings that hold no sample (the radii of a sample grid leave gaps) take
+    # the value of their neighbours; the table ends with the last ring
+    rings = np.arange(prof.size)
+    prof = np.interp(rings, rings[ok], prof[ok])
     # the central rings (a quarter of the micro-image) are the reference, 1;
     # outside them a lens only darkens outwards: the running minimum, which
     # also keeps a bright ring of the scene from lifting the rim

@@ -53,8 +53,7 @@ import numpy as np
 from holo2d.camera import LightField
 from holo2d.errors import InputError
 
-__all__ = ["project_blend", "output_shape", "output_grid", "patch_centre_offset",
-           "nearest_micro_image"]
+__all__ = ["project_blend", "output_shape", "output_grid", "patch_centre_offset"]
 
 _TRUNCATE = 3.0
 # below this many (output pixel, micro-image) candidates the scatter kernel runs serially
@@ -138,9 +137,6 @@ def _blend_kernel_gather(image, centres, bounds, ps, ps_pix, xs, ys, grid_origin
             sq = 0.0
             wt = 0.0
             p_pix = ps_pix[i, j] if per_pixel else 0.0
-            if per_pixel and not p_pix > 0:  # NaN: a pixel not asked for
-                wsum[i, j] = 0.0
-                continue
             # only micro-images within the Gaussian's reach (3 sigma = 3 aperture pitches)
             for l in range(max(0, int(math.ceil(lf_ - reach_l))),
                            min(L, int(math.floor(lf_ + reach_l)) + 1)):
@@ -196,63 +192,54 @@ def _blend_kernel_gather(image, centres, bounds, ps, ps_pix, xs, ys, grid_origin
 
 
 @numba.njit(cache=True)
-def _weighted_row(acc, ii, i, jo, n, C, wy, twx, o, hrow, h0, h1, s0, b, tsx, sy, gain, gain_step,
-                  gain_min, ref, inv2tau2):
-    """One row of one micro-image's footprint, with lens-aperture and occlusion weights.
+def _weighted_row(acc, ii, jo, n, C, wy, twx, o, hrow, h0, h1, s0, b, tsx, sy, gain, gain_step,
+                  gain_min, want_var):
+    """One row of one micro-image's footprint, weighted by the lens-aperture model.
 
     For a sample with Gaussian weight ``w`` (Eq. 26), bilinear value ``v``
     (Eq. 23-25) and lens gain ``g`` at its sensor offset ``(sx, sy)`` from
-    the micro-image centre (``gain[r / gain_step]``, linear in ``r``): the
-    sample counts with weight ``w g`` and value ``v / g`` (vignetting
-    corrected), i.e. ``acc += w v`` and ``wsum += w g``; samples with
-    ``g < gain_min`` (outside the lens aperture) are left out.  With a
-    reference image ``ref`` (a first blend), ``w`` is multiplied by
-    ``exp(-|v / g - ref|^2 / (2 tau^2))`` (``inv2tau2 = 1 / (2 tau^2)``):
-    samples that disagree with the consensus at that output pixel, a
-    micro-image projected at the wrong depth across an occlusion edge, lose
-    their weight (:mod:`holo2d.render.rpbe`, docs/rpbe.md Eq. R5-R6).
+    the micro-image centre (``gain`` tabulated over ``r^2``, ``1 /
+    gain_step`` apart): the sample counts with weight ``w g`` and value
+    ``v / g`` (vignetting corrected), i.e. ``acc += w v`` and
+    ``wsum += w g``; samples with ``g < gain_min`` (outside the lens
+    aperture) are left out (docs/rpbe.md Eq. R4).  ``want_var``: also the
+    weighted sum of squares ``w g (v / g)^2`` of the corrected values.
     """
-    use_gain = gain.shape[0] > 0
-    robust = ref.shape[0] > 0
     ng = gain.shape[0]
     ob = 1 - b
     sy2 = sy * sy
+    ws = acc[ii, C, jo:jo + n]
     for t in range(n):
-        g = 1.0
-        if use_gain:
-            sx = tsx[o + t]
-            pos = math.sqrt(sx * sx + sy2) / gain_step
-            q = int(pos)
-            if q >= ng - 1:
-                continue
-            f = pos - q
-            g = (1 - f) * gain[q] + f * gain[q + 1]
-            if g < gain_min:
-                continue
+        sx = tsx[o + t]
+        q = int((sx * sx + sy2) * gain_step)
+        if q >= ng:
+            continue
+        g = gain[q]
+        if g < gain_min:
+            continue
         wgt = wy * twx[o + t]
         j = jo + t
-        if robust:
-            d2 = 0.0
-            for c in range(C):
-                v = (ob * hrow[c, h0, s0 + t] + b * hrow[c, h1, s0 + t]) / g - ref[i, j, c]
-                d2 += v * v
-            wgt *= math.exp(-d2 * inv2tau2)
+        st = s0 + t
+        sq = 0.0
         for c in range(C):
-            acc[ii, c, j] += wgt * (ob * hrow[c, h0, s0 + t] + b * hrow[c, h1, s0 + t])
-        acc[ii, C, j] += wgt * g
+            v = ob * hrow[c, h0, st] + b * hrow[c, h1, st]
+            acc[ii, c, j] += wgt * v
+            sq += v * v
+        ws[t] += wgt * g
+        if want_var:
+            acc[ii, C + 1, j] += wgt * sq / g
 
 
 @numba.njit(cache=True)
 def _blend_band(r0, r1, image, centres, bounds, ps, ys, mu_y, half_y, pov_y, sign, aperture,
                 jc0, xoff, ncand, ic0, ic1, lrow0, lrow1, tdu2, twx, ta, tx0, tx1,
-                vfirst, vlast, vmin, acc, hrow, out, wsum, var, tsx, gain, gain_step, gain_min,
-                ref, inv2tau2):
+                vfirst, vlast, vmin, acc, hrow, out, wsum, var, tsx, gain, gain_step, gain_min):
     """Output rows ``r0 <= i < r1`` of :func:`_blend_kernel_scatter`.
 
-    With a lens ``gain`` table (non-empty) or a ``ref`` image (non-empty) the
-    samples are blended by :func:`_weighted_row` instead (the lens-aperture
-    and occlusion weights of :mod:`holo2d.render.rpbe`); without them the
-    expressions are exactly the thesis's Eq. 23-28.
+    With a lens ``gain`` table (non-empty) the samples are blended by
+    :func:`_weighted_row` instead (the lens-aperture weights of
+    :mod:`holo2d.render.rpbe`); without one the expressions are exactly the
+    thesis's Eq. 23-28.
 
     ``acc`` (the band's sums) is zero on entry and is left zero.
     """
@@ -271,7 +258,7 @@ def _blend_band(r0, r1, image, centres, bounds, ps, ys, mu_y, half_y, pov_y, sig
     rb = np.empty(nr)
     rwy = np.empty(nr)
     rsy = np.empty(nr)
-    weighted = gain.shape[0] > 0 or ref.shape[0] > 0
+    weighted = gain.shape[0] > 0
     for l in range(L):
         if lrow1[l] < r0 or lrow0[l] >= r1:
             continue
@@ -383,8 +370,8 @@ def _blend_band(r0, r1, image, centres, bounds, ps, ys, mu_y, half_y, pov_y, sig
                 h1 = ry1[r] - ymn
                 ws = acc[ii, C, jo:jo + n]
                 if weighted:
-                    _weighted_row(acc, ii, r0 + ii, jo, n, C, wy, twx, o + jl, hrow, h0, h1, s0, b,
-                                  tsx, rsy[r], gain, gain_step, gain_min, ref, inv2tau2)
+                    _weighted_row(acc, ii, jo, n, C, wy, twx, o + jl, hrow, h0, h1, s0, b,
+                                  tsx, rsy[r], gain, gain_step, gain_min, want_var)
                 elif want_var:
                     sq = acc[ii, C + 1, jo:jo + n]
                     for t in range(n):
@@ -441,7 +428,7 @@ def _blend_band(r0, r1, image, centres, bounds, ps, ys, mu_y, half_y, pov_y, sig
 @numba.njit(parallel=True, cache=True)
 def _blend_kernel_scatter(image, centres, bounds, ps, xs, ys, mu_x, mu_y, half_x, half_y,
                           pov_x, pov_y, sign, aperture, jc0, xoff, ncand, ic0, ic1, band_h,
-                          nworkers, out, wsum, var, gain, gain_step, gain_min, ref, inv2tau2):
+                          nworkers, out, wsum, var, gain, gain_step, gain_min):
     """One patch size per micro-image: each micro-image scattered over its footprint.
 
     With ``PS_k`` fixed per micro-image, ``du`` (so the x part of the Gaussian
@@ -551,7 +538,7 @@ def _blend_kernel_scatter(image, centres, bounds, ps, xs, ys, mu_x, mu_y, half_x
             _blend_band(bi * band_h, min(h, (bi + 1) * band_h), image, centres, bounds, ps, ys,
                         mu_y, half_y, pov_y, sign, aperture, jc0, xoff, ncand, ic0, ic1, lrow0,
                         lrow1, tdu2, twx, ta, tx0, tx1, vfirst, vlast, vmin, acc, hrow, out,
-                        wsum, var, tsx, gain, gain_step, gain_min, ref, inv2tau2)
+                        wsum, var, tsx, gain, gain_step, gain_min)
 
 
 def _candidate_range(centre, lo0, step, n, mu, half, off, sign, sig, ps):
@@ -585,7 +572,102 @@ def _grid_affine(lf: LightField):
 
 
 _EMPTY1 = np.zeros(0)
-_EMPTY3 = np.zeros((0, 0, 0), np.float32)
+#: resolution of the lens-gain table the kernel reads, in squared sensor samples
+_R2_STEP = 0.25
+
+
+def _gain_by_r2(table, step, gmin):
+    """The radial gain ``table`` (``step`` apart in r) resampled over ``r^2``.
+
+    The kernel reads ``g[int(r^2 / _R2_STEP)]`` (no square root per sample);
+    returns ``(g, 1 / _R2_STEP, gmin)``.
+    """
+    table = np.asarray(table, np.float64)
+    rmax = (table.size - 1) * step
+    r2 = np.arange(int(rmax * rmax / _R2_STEP) + 1) * _R2_STEP
+    g = np.interp(np.sqrt(r2), np.arange(table.size) * step, table)
+    return np.ascontiguousarray(g), 1.0 / _R2_STEP, float(gmin)
+
+
+_EMPTY1 = np.zeros(0)
+#: resolution of the lens-gain table the kernel reads, in squared sensor samples
+_R2_STEP = 0.25
+
+
+def _gain_by_r2(table, step, gmin):
+    """The radial gain ``table`` (``step`` apart in r) resampled over ``r^2``.
+
+    The kernel reads ``g[int(r^2 / _R2_STEP)]`` (no square root per sample);
+    returns ``(g, 1 / _R2_STEP, gmin)``.
+    """
+    table = np.asarray(table, np.float64)
+    rmax = (table.size - 1) * step
+    r2 = np.arange(int(rmax * rmax / _R2_STEP) + 1) * _R2_STEP
+    g = np.interp(np.sqrt(r2), np.arange(table.size) * step, table)
+    return np.ascontiguousarray(g), 1.0 / _R2_STEP, float(gmin)
+
+
+@numba.njit(parallel=True, cache=True)
+def _nearest_kernel(centres, xs, ys, origin, Ainv, out):
+    L, K = centres.shape[0], centres.shape[1]
+    for i in numba.prange(ys.shape[0]):
+        Y = ys[i]
+        for j in range(xs.shape[0]):
+            X = xs[j]
+            kf = Ainv[0, 0] * (X - origin[0]) + Ainv[0, 1] * (Y - origin[1])
+            lf_ = Ainv[1, 0] * (X - origin[0]) + Ainv[1, 1] * (Y - origin[1])
+            l0 = int(math.floor(lf_))
+            k0 = int(math.floor(kf))
+            best = np.inf
+            arg = 0
+            for dl in range(2):
+                ll = min(max(l0 + dl, 0), L - 1)
+                for dk in range(-1, 3):
+                    kk = min(max(k0 + dk, 0), K - 1)
+                    dx = centres[ll, kk, 0] - X
+                    dy = centres[ll, kk, 1] - Y
+                    d = dx * dx + dy * dy
+                    if d < best:
+                        best = d
+                        arg = ll * K + kk
+            out[i, j] = arg
+
+
+def nearest_micro_image(lf: LightField, shape) -> np.ndarray:
+    """Flat index ``l * K + k`` of the micro-image whose centre is nearest each output pixel.
+
+    The output pixels' X positions (:func:`output_grid`) against the
+    centres of the complete micro-images: the grid's affine index estimate
+    and a search over the 2 x 4 micro-images around it, so any square,
+    hexagonal or rotated grid is served.
+
+    Returns
+    -------
+    (h', w') int64 array
+    """
+    xs, ys = output_grid(lf, shape)
+    origin, _, Ainv = _grid_affine(lf)
+    out = np.empty(tuple(shape), np.int64)
+    _nearest_kernel(np.ascontiguousarray(lf.centres), xs, ys, origin, Ainv, out)
+    return out
+
+
+_EMPTY1 = np.zeros(0)
+#: resolution of the lens-gain table the kernel reads, in squared sensor samples
+_R2_STEP = 0.25
+
+
+def _gain_by_r2(table, step, gmin):
+    """The radial gain ``table`` (``step`` apart in r) resampled over ``r^2``.
+
+    The kernel reads ``g[int(r^2 / _R2_STEP)]`` (no square root per sample);
+    returns ``(g, 1 / _R2_STEP, gmin)``.
+    """
+    table = np.asarray(table, np.float64)
+    rmax = (table.size - 1) * step
+    r2 = np.arange(int(rmax * rmax / _R2_STEP) + 1) * _R2_STEP
+    g = np.interp(np.sqrt(r2), np.arange(table.size) * step, table)
+    return np.ascontiguousarray(g), 1.0 / _R2_STEP, float(gmin)
 
 
 def nearest_micro_image(lf: LightField, shape) -> np.ndarray:
@@ -629,7 +711,7 @@ def nearest_micro_image(lf: LightField, shape) -> np.ndarray:
 
 
 def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=False,
-            lens_gain=None, reference=None, tau=None):
+            lens_gain=None, include=None):
     """Run a kernel on checked inputs; ``(out (h', w', C), wsum, var)``.
 
     ``gather=False`` (one patch size per micro-image, ``ps``) runs
@@ -671,6 +753,8 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
     ic0, ic1 = _candidate_range(centres[..., 1], ey0, (ey1 - ey0) / shape[0], shape[0],
                                 mu_y, half_y, oy, sign, sig, ps)
     ncand = np.maximum(jc1 - jc0 + 1, 0)
+    if include is not None:  # the other micro-images reach no output pixel
+        ncand = np.where(include, ncand, 0)
     xoff = (np.cumsum(ncand.ravel()) - ncand.ravel()).reshape(ncand.shape)
     # bands of output rows whose sums (float64, C + 1 or C + 2 per pixel) stay in a core's
     # L2 cache (~0.75 MiB); the result depends on neither this nor the thread count
@@ -682,13 +766,10 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
     if small:
         numba.set_num_threads(1)
     try:
-        gain, step, gmin = (_EMPTY1, 1.0, 0.0) if lens_gain is None else lens_gain
-        ref = _EMPTY3 if reference is None else reference
-        inv2tau2 = 0.0 if tau is None else 0.5 / (tau * tau)
+        gain, step, gmin = (_EMPTY1, 1.0, 0.0) if lens_gain is None else _gain_by_r2(*lens_gain)
         _blend_kernel_scatter(image, centres, bounds, ps, xs, ys, mu_x, mu_y, half_x, half_y, ox,
                               oy, sign, aperture, jc0, xoff, ncand, ic0, ic1, band_h,
-                              1 if small else threads, out, wsum, var, gain, step, gmin, ref,
-                              inv2tau2)
+                              1 if small else threads, out, wsum, var, gain, step, gmin)
     finally:
         if small:
             numba.set_num_threads(threads)
@@ -698,7 +779,7 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
 def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
                   aperture: float = 1.0, return_weights: bool = False,
                   pixel_patch_size=None, return_variance: bool = False, lens_gain=None,
-                  reference=None, tau=None):
+                  micro_images=None):
     """Render the X plane by integral projection and Gaussian blending.
 
     Implements thesis Eq. 19-28 (with SPEC §3's reading of Eq. 19-20).
@@ -724,9 +805,7 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
     pixel_patch_size : (h', w') array, optional
         A patch size per *output* pixel instead of per micro-image: every
         output position X is rendered at its own depth (DBe's per-pixel
-        projection, thesis §3.3.2); ``patch_size`` is then ignored.  NaN
-        entries are not rendered (0, with weight 0): a render of some
-        pixels only (RPBe's depth edges, docs/rpbe.md Eq. R7).
+        projection, thesis §3.3.2); ``patch_size`` is then ignored.
     return_variance : bool
         Also return the weighted variance of the samples blended into each
         output pixel (mean over channels): the multi-view photo-consistency
@@ -737,12 +816,12 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         micro-image centre (linear in between; beyond the table = no
         light).  Samples count with weight ``w g`` and value ``v / g``;
         samples with ``g < gain_min`` are left out
-        (:func:`holo2d.aperture.radial_gain`; docs/rpbe.md Eq. R4).
-    reference, tau : (h', w'[, C]) array and float, optional
-        A first blend and a scale: every sample's weight is multiplied by
-        ``exp(-|v - reference|^2 / (2 tau^2))`` (occlusion-robust blending,
-        docs/rpbe.md Eq. R5).  Neither of these two options changes the
-        thesis's Eq. 23-28 when left out.
+        (:func:`holo2d.aperture.radial_gain`; docs/rpbe.md Eq. R4).  Left
+        out, the kernel is exactly the thesis's Eq. 23-28.
+    micro_images : (L, K) bool array, optional
+        Blend only these micro-images (default all): a partial blend, whose
+        weighted sums add to another's (RPBe's depth edges, docs/rpbe.md
+        R6).  One patch size per micro-image only.
 
     Returns
     -------
@@ -768,29 +847,25 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         ps_pix = np.ascontiguousarray(pixel_patch_size, dtype=np.float64)
         if ps_pix.shape != shape:
             raise InputError(f"pixel_patch_size must have the output shape {shape}, got {ps_pix.shape}")
-        given = ~np.isnan(ps_pix)
-        if not given.any() or not np.isfinite(ps_pix[given]).all() or (ps_pix[given] <= 0).any():
+        if not np.isfinite(ps_pix).all() or (ps_pix <= 0).any():
             raise InputError("patch sizes must be positive and finite")
         ps = np.ones(lf.grid_shape)
     else:
         ps_pix = np.zeros((0, 0))
         ps = _patch_array(lf, patch_size)
-    if (lens_gain is not None or reference is not None) and pixel_patch_size is not None:
-        raise InputError("lens_gain and reference need one patch size per micro-image")
+    if (lens_gain is not None or micro_images is not None) and pixel_patch_size is not None:
+        raise InputError("lens_gain and micro_images need one patch size per micro-image")
+    if micro_images is not None:
+        micro_images = np.asarray(micro_images, bool)
+        if micro_images.shape != lf.grid_shape:
+            raise InputError(f"micro_images must be an {lf.grid_shape} mask, got "
+                             f"{micro_images.shape}")
     if lens_gain is not None:
         table, step, gmin = lens_gain
         lens_gain = (np.ascontiguousarray(table, np.float64), float(step), float(gmin))
-    if reference is not None:
-        reference = np.ascontiguousarray(reference, np.float32)
-        if reference.ndim == 2:
-            reference = reference[..., None]
-        if reference.shape != shape + (lf.channels,):
-            raise InputError(f"reference must have the output shape {shape}, got {reference.shape}")
-        if not (tau is not None and tau > 0):
-            raise InputError("a reference image needs a positive tau")
     out, wsum, var = _render(lf, ps, ps_pix, pov, shape, aperture, return_variance,
                              gather=pixel_patch_size is not None, lens_gain=lens_gain,
-                             reference=reference, tau=tau)
+                             include=micro_images)
     result = out[..., 0] if lf.image.ndim == 2 else out
     if not (return_weights or return_variance):
         return result

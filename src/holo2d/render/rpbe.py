@@ -23,18 +23,14 @@ the ablation):
 4. **A narrow blending kernel** (R5): ``sigma = 0.4 PS_k`` instead of
    ``PS_k``: each output pixel blends the micro-images that see it near
    their centre, so a small patch-size error no longer smears the image.
-5. **Occlusion-robust blending** (R6): a second blend in which every
-   sample's weight is multiplied by ``exp(-|v - ref|^2 / 2 tau^2)``, ``ref``
-   being the first blend: across a depth edge the micro-images projected at
-   the other layer's patch size disagree with the consensus and drop out.
-6. **Per-pixel patch sizes at depth edges** (R7): where the patch sizes of
-   the micro-images around a pixel differ by more than :data:`EDGE`
-   samples, the pixel is rendered at the smallest and at the largest of
-   them, every micro-image projected at that one size, and keeps the one
-   whose samples agree best (the lower multi-view variance, DBe's data
-   term, thesis §3.3.2); the front surface (larger size) wins ties.
+5. **Per-pixel depth choice at depth edges** (R6): a micro-image whose 3 x 3
+   neighbourhood spans more than :data:`EDGE` samples of patch size is
+   rendered twice, at the smallest and at the largest of them; every output
+   pixel it reaches keeps the render whose samples agree best (the lower
+   multi-view variance, DBe's data term, thesis §3.3.2), the front surface
+   (larger size) on ties.
 
-Steps 1-2 run once per PoV; steps 3-5 are options of the shared kernel
+Steps 1-2 run once per PoV; steps 3-5 use the shared kernel
 :func:`holo2d.render.projection.project_blend`.  No depth input and no
 per-scene tuning: every constant below was set on synthetic scenes of
 seeds that the benchmarks then no longer use (docs/rpbe.md).
@@ -43,6 +39,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.ndimage import median_filter
 
@@ -51,17 +48,15 @@ from holo2d.errors import InputError
 from holo2d.methods import register
 
 __all__ = ["rpbe", "RpbeResult", "subpixel_patch_sizes", "regularise_patch_sizes",
-           "edge_candidates", "render_edges", "SPREAD", "TAU", "MIN_CONFIDENCE", "OUTLIER", "EDGE"]
+           "edge_patch_maps", "merge_blends", "choose_by_consistency", "SPREAD", "MIN_CONFIDENCE", "OUTLIER", "EDGE"]
 
 #: Gaussian spread in units of the patch size (R5; DAPBe's Eq. 26 uses 1)
 SPREAD = 0.4
-#: scale of the occlusion-robust weight, in [0, 1] intensity units (R6)
-TAU = 0.06
 #: below this estimator peak height above its median a micro-image is unreliable (R2)
 MIN_CONFIDENCE = 0.1
 #: a patch size this far (samples) from its 3 x 3 median is an outlier (R3)
 OUTLIER = 1.5
-#: patch sizes around a pixel this far apart (samples) make it a depth-edge pixel (R7)
+#: a 3 x 3 neighbourhood spanning this many samples of patch size is a depth edge (R6)
 EDGE = 1.0
 #: smallest micro-image (samples across) the NCC search can work in
 MIN_SAMPLES = 8
@@ -82,8 +77,8 @@ class RpbeResult:
     confidence : (L, K) float64 array
         Estimator peak height above its median (R2; 0 where none).
     reliable : (L, K) bool array
-    first_blend : (h', w'[, C]) float32 array
-        The blend before the occlusion-robust pass (R5).
+    on_edge : (L, K) bool array
+        The depth-edge micro-images, rendered at two patch sizes (R6).
     pov : (float, float)
     """
 
@@ -92,7 +87,7 @@ class RpbeResult:
     raw_patch_map: np.ndarray
     confidence: np.ndarray
     reliable: np.ndarray
-    first_blend: np.ndarray
+    on_edge: np.ndarray
     pov: tuple
 
     @property
@@ -176,71 +171,116 @@ def regularise_patch_sizes(q: np.ndarray, confidence: np.ndarray, interior: np.n
     return out, reliable
 
 
-def edge_candidates(lf: LightField, patch_map: np.ndarray, shape, edge: float = EDGE):
-    """Per output pixel, the smallest and largest patch size around it (docs/rpbe.md R7).
+def edge_patch_maps(patch_map: np.ndarray, edge: float = EDGE):
+    """The two candidate patch-size maps of the depth-edge micro-images (docs/rpbe.md R6).
 
-    Each output pixel belongs to the micro-image whose centre is nearest its
-    X position; its candidates are the minimum and maximum of
-    ``patch_map`` over that micro-image and its 8 grid neighbours.
+    A micro-image is on a depth edge where the patch sizes of its 3 x 3
+    neighbourhood span more than ``edge`` samples; there the maps hold the
+    smallest and the largest of them, elsewhere both hold ``patch_map``.
 
     Returns
     -------
-    lo, hi : (h', w') float64 arrays
-        NaN where ``hi - lo <= edge`` (no depth edge near the pixel).
+    lo, hi : (L, K) float64 arrays
+    on_edge : (L, K) bool array
+
+    Examples
+    --------
+    >>> pm = np.array([[6.0, 6.0, 6.0, 11.0, 11.0, 11.0]])
+    >>> lo, hi, on = edge_patch_maps(pm)
+    >>> lo.tolist(), hi.tolist()
+    ([[6.0, 6.0, 6.0, 6.0, 11.0, 11.0]], [[6.0, 6.0, 11.0, 11.0, 11.0, 11.0]])
     """
     from scipy.ndimage import maximum_filter, minimum_filter
 
-    from holo2d.render.projection import nearest_micro_image
-
-    hi_k = maximum_filter(patch_map, size=3, mode="nearest").ravel()
-    lo_k = minimum_filter(patch_map, size=3, mode="nearest").ravel()
-    near = np.flatnonzero(hi_k - lo_k > edge)
-    lo = np.full(shape, np.nan)
-    hi = np.full(shape, np.nan)
-    if near.size == 0:
-        return lo, hi
-    idx = nearest_micro_image(lf, shape)
-    at_edge = np.isin(idx, near)
-    lo[at_edge] = lo_k[idx[at_edge]]
-    hi[at_edge] = hi_k[idx[at_edge]]
-    return lo, hi
+    pm = np.asarray(patch_map, np.float64)
+    hi_k = maximum_filter(pm, size=3, mode="nearest")
+    lo_k = minimum_filter(pm, size=3, mode="nearest")
+    on_edge = hi_k - lo_k > edge
+    return np.where(on_edge, lo_k, pm), np.where(on_edge, hi_k, pm), on_edge
 
 
-def render_edges(lf: LightField, image: np.ndarray, lo: np.ndarray, hi: np.ndarray, pov,
-                 out_height=None, spread: float = SPREAD) -> np.ndarray:
-    """Re-render the depth-edge pixels at their best candidate patch size (docs/rpbe.md R7).
+@numba.njit(parallel=True, cache=True)
+def _merge_choose(img_a, w_a, v_a, img_lo, w_lo, v_lo, img_hi, w_hi, v_hi, out):
+    """:func:`merge_blends` of ``a`` with ``lo`` and with ``hi``, then :func:`choose_by_consistency`."""
+    h, w, C = img_a.shape
+    for i in numba.prange(h):
+        for j in range(w):
+            wa = float(w_a[i, j])
+            sa = v_a[i, j] * wa * C
+            for c in range(C):
+                sa += img_a[i, j, c] * img_a[i, j, c] * wa
+            best_var = np.inf
+            best_w = 0.0
+            for which in range(2):
+                img_b = img_lo if which == 0 else img_hi
+                wb = float(w_lo[i, j] if which == 0 else w_hi[i, j])
+                vb = v_lo[i, j] if which == 0 else v_hi[i, j]
+                wt = wa + wb
+                if wt <= 0:
+                    continue
+                s2 = sa + vb * wb * C
+                m2 = 0.0
+                for c in range(C):
+                    s2 += img_b[i, j, c] * img_b[i, j, c] * wb
+                    m = (img_a[i, j, c] * wa + img_b[i, j, c] * wb) / wt
+                    m2 += m * m
+                var = max(s2 / wt / C - m2 / C, 0.0)
+                # the front surface (hi, the second) wins ties
+                if which == 0 or var <= best_var or best_w <= 0:
+                    best_var = var
+                    best_w = wt
+                    for c in range(C):
+                        out[i, j, c] = (img_a[i, j, c] * wa + img_b[i, j, c] * wb) / wt
 
-    Every pixel where ``lo`` is not NaN is projected from all micro-images
-    at ``lo`` and at ``hi`` (:func:`~holo2d.render.projection.project_blend`
-    with ``pixel_patch_size``); the candidate with the lower multi-view
-    variance replaces the pixel, ``hi`` (the front surface) on ties.
-    ``out_height`` is the one ``image`` was rendered with.
+
+def merge_blends(a, b):
+    """Two partial blends of disjoint micro-images as one: ``(image, variance, weight)``.
+
+    ``a`` and ``b`` are ``(image, weight, variance)`` from
+    :func:`~holo2d.render.projection.project_blend` with
+    ``return_weights=True, return_variance=True``; their weighted sums
+    (Eq. 27-28 and the sum of squares) are recovered and added.  (RPBe
+    runs the same arithmetic compiled, fused with the choice of
+    :func:`choose_by_consistency`.)
     """
-    from holo2d.render.projection import project_blend
+    img_a, w_a, v_a = a
+    img_b, w_b, v_b = b
+    gray = img_a.ndim == 2
+    if gray:
+        img_a, img_b = img_a[..., None], img_b[..., None]
+    C = img_a.shape[-1]
+    w_a = w_a.astype(np.float64)
+    w_b = w_b.astype(np.float64)
+    s1 = img_a * w_a[..., None] + img_b * w_b[..., None]
+    s2 = (v_a * w_a * C + (img_a * img_a).sum(-1) * w_a
+          + v_b * w_b * C + (img_b * img_b).sum(-1) * w_b)
+    w = w_a + w_b
+    safe = np.where(w > 0, w, 1.0)
+    mean = s1 / safe[..., None]
+    var = np.maximum(s2 / safe / C - (mean * mean).sum(-1) / C, 0.0)
+    mean = mean.astype(np.float32)
+    return (mean[..., 0] if gray else mean), var, w
 
-    at = ~np.isnan(lo)
-    if not at.any():
-        return image
-    img_lo, w_lo, v_lo = project_blend(lf, None, pov=pov, out_height=out_height,
-                                       aperture=spread, pixel_patch_size=lo,
-                                       return_weights=True, return_variance=True)
-    img_hi, w_hi, v_hi = project_blend(lf, None, pov=pov, out_height=out_height,
-                                       aperture=spread, pixel_patch_size=hi,
-                                       return_weights=True, return_variance=True)
-    take_hi = at & (w_hi > 0) & ((v_hi <= v_lo) | (w_lo <= 0))
-    take_lo = at & ~take_hi & (w_lo > 0)
-    out = image.copy()
-    out[take_hi] = img_hi[take_hi]
-    out[take_lo] = img_lo[take_lo]
-    return out
+
+def choose_by_consistency(img_lo, var_lo, w_lo, img_hi, var_hi, w_hi):
+    """Per pixel, the render whose samples agree best (docs/rpbe.md R6).
+
+    Where the two renders differ (a depth-edge micro-image reaches the
+    pixel), the one with the lower multi-view variance (DBe's data term,
+    thesis §3.3.2) is kept, the front surface (``hi``) on ties; elsewhere
+    they are the same image.
+    """
+    take_hi = (w_hi > 0) & ((var_hi <= var_lo) | (w_lo <= 0))
+    if img_lo.ndim == 3:
+        take_hi = take_hi[..., None]
+    return np.where(take_hi, img_hi, img_lo).astype(np.float32)
 
 
 @register("rpbe", has_patch_map=True,
           description="RPBe (default): all in focus; sub-pixel, regularised patch sizes, "
                       "lens-aperture weights, narrow occlusion-robust blending")
 def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediates: bool = False,
-         template_sizes=None, spread: float = SPREAD, tau: float | None = TAU,
-         lens_aperture: bool = True, subpixel: bool = True, regularise: bool = True,
+         template_sizes=None, spread: float = SPREAD, lens_aperture: bool = True, subpixel: bool = True, regularise: bool = True,
          edges: bool = True, patch_map=None):
     """Robust Patch Blending: an all-in-focus 2D image (docs/rpbe.md).
 
@@ -258,15 +298,13 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
         NCC template sizes; default DAPBe's, scaled to the micro-image.
     spread : float
         Gaussian spread in units of ``PS_k`` (R5).
-    tau : float or None
-        Scale of the occlusion-robust weights (R6); None = one blend only.
     lens_aperture : bool
         Weight and correct samples by the lens-aperture model (R4).
     subpixel, regularise : bool
         R1 and R2-R3; off = DAPBe's integer Eq. 17 and Eq. 18 (for the
         ablation in docs/rpbe.md).
     edges : bool
-        Per-pixel patch sizes at depth edges (R7).
+        The per-pixel depth choice at depth edges (R6).
     patch_map : (L, K) array, optional
         Skip the patch-size estimation and render with these.
 
@@ -313,20 +351,26 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
             reliable = np.isfinite(q)
         ps = np.clip(ps, 1.0, None)
     gain = radial_gain(lf) if lens_aperture else None
-    first = project_blend(lf, ps, pov=pov, out_height=out_height, aperture=spread,
-                          lens_gain=gain)
-    image = first
-    if tau is not None:
-        image, wsum = project_blend(lf, ps, pov=pov, out_height=out_height, aperture=spread,
-                                    lens_gain=gain, reference=first, tau=tau,
-                                    return_weights=True)
-        # pixels where the robust weights left nothing keep the first blend
-        empty = wsum <= 0
-        if empty.any():
-            image[empty] = first[empty]
-    if edges:
-        lo, hi = edge_candidates(lf, ps, image.shape[:2])
-        image = render_edges(lf, image, lo, hi, pov, out_height, spread)
+    lo, hi, on_edge = edge_patch_maps(ps) if edges else (ps, ps, np.zeros(ps.shape, bool))
+
+    def blend(pm, which=None):
+        return project_blend(lf, pm, pov=pov, out_height=out_height, aperture=spread,
+                             lens_gain=gain, return_weights=True, return_variance=True,
+                             micro_images=which)
+
+    if not on_edge.any():
+        image = blend(ps)[0]
+    else:
+        # the micro-images off the edges once, those on them at both sizes: the
+        # weighted sums of partial blends add up (a third of two whole blends)
+        parts = [blend(ps, ~on_edge), blend(lo, on_edge), blend(hi, on_edge)]
+        gray = parts[0][0].ndim == 2
+        args = []
+        for img, w, var in parts:
+            args += [img[..., None] if gray else img, w, var]
+        out = np.empty_like(args[0])
+        _merge_choose(*args, out)
+        image = out[..., 0] if gray else out
     if not return_intermediates:
         return image
-    return RpbeResult(image, ps, q, conf, reliable, first, pov)
+    return RpbeResult(image, ps, q, conf, reliable, on_edge, pov)
