@@ -23,7 +23,8 @@ SUBCOMMANDS = {
     "extract": ("holo2d._cli_extract:extract",
                 "Extract 2D image(s) from a holoscopic image RAW."),
     "calibrate": ("holo2d.calibrate:calibrate_command",
-                  "Detect the micro-lens grid of RAW: pitch, offset, rotation, grid, inversion, crop."),
+                  "Detect the micro-lens grid of RAW: pitch, offset, rotation, grid, inversion, crop, "
+                  "aperture."),
     "synth": ("holo2d.synth:synth_command",
               "Render a synthetic holoscopic SCENE with its ground truth into DIR."),
     "metrics": ("holo2d.metrics.cli:metrics_command",
