@@ -19,8 +19,9 @@ from pathlib import Path
 import pytest
 
 from holo2d import __version__
-from holo2d.batch import (MANIFEST, PROBE, BatchJob, input_key, run_batch, run_task,
-                          settings_from_args, settings_id)
+from holo2d.batch import (MANIFEST, PROBE, BatchJob, _probe, check_out, find_inputs, input_key,
+                          run_batch, run_task, settings_from_args, settings_id)
+from holo2d.errors import InputError
 from holo2d.camera import Camera
 from holo2d.io import write_image
 from holo2d.methods import DEFAULT
@@ -176,6 +177,25 @@ def test_out_inside_an_input_is_refused_before_any_work(dataset, tmp_path, cli, 
     assert _files(ds) == before                              # nothing made, nothing written
 
 
+def test_a_glob_reaches_only_the_folders_it_matches(dataset, tmp_path):
+    ds = _copy(dataset, tmp_path)
+    pattern = str(ds / "plane*" / "*.png")
+    check_out(ds / "out", find_inputs([pattern]))           # 'out' is not 'plane*': allowed
+    assert (ds / "out" / PROBE).exists()
+    for bad in (ds / "plane9", ds / "plane0"):
+        with pytest.raises(InputError, match="inside the input folder"):
+            check_out(bad, find_inputs([pattern]))
+    with pytest.raises(InputError, match="inside the input folder"):
+        check_out(ds / "x" / "y", find_inputs([str(ds / "**" / "*.png")]))
+
+
+def test_a_worker_that_cannot_see_out_or_runs_another_holo2d_is_named(tmp_path):
+    assert "filesystem shared at the same path" in _probe(str(tmp_path / "missing"), __version__)
+    (tmp_path / PROBE).write_text("x")
+    assert _probe(str(tmp_path / PROBE), __version__) is None
+    assert f"runs holo2d {__version__}, the client 0.0.0" in _probe(str(tmp_path / PROBE), "0.0.0")
+
+
 def test_non_writable_out_is_one_line(dataset, tmp_path, cli, capsys):
     if os.geteuid() != 0:
         locked = tmp_path / "locked"
@@ -204,6 +224,9 @@ def test_options_that_fail_everywhere_are_refused_first(dataset, tmp_path, cli, 
     _one_error_line(capsys, "needs a patch size")
     assert cli(["batch", dataset["ds"], "-o", tmp_path / "o", "--bits", "16"]) == 2
     _one_error_line(capsys, "8 bits")                        # the video in the dataset
+    assert cli(["batch", dataset["ds"], "-o", tmp_path / "o", "-j", 2, "--scheduler",
+                "tcp://127.0.0.1:1"]) == 2
+    _one_error_line(capsys, "drop -j")
     assert not (tmp_path / "o").exists()
 
 

@@ -658,7 +658,8 @@ def _connect(scheduler: str | None, workers: int | None):
             raise InputError(f"the Dask scheduler at '{scheduler}' has no workers; start some "
                              f"with 'dask worker {scheduler}'") from None
         return client, None
-    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    cluster = LocalCluster(n_workers=workers or cores or 1, threads_per_worker=1,
                            processes=True, dashboard_address=":0", silence_logs=logging.ERROR)
     return Client(cluster), cluster
 
@@ -710,6 +711,9 @@ def run_batch(inputs, out, settings: Settings | None = None, *, scheduler: str |
 
     settings = settings or Settings()
     out = Path(out)
+    if scheduler is not None and workers is not None:
+        raise InputError("-j sets the local worker processes; with --scheduler the cluster's "
+                         "workers run the batch: drop -j")
     found = find_inputs(inputs)
     check_settings(settings, videos=any(f.path.suffix.lower() in VIDEO_SUFFIXES for f in found))
     made = check_out(out, found)
