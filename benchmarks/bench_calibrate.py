@@ -1,6 +1,7 @@
-"""Speed and accuracy of the automatic calibration (issue 6).
+"""Speed and accuracy of the automatic calibration (issues 6 and 16).
 
-Run:  python benchmarks/bench_calibrate.py [--repeat N] [--sweep N] [--seed S]
+Run:  python benchmarks/bench_calibrate.py [--repeat N] [--sweep N] [--seed S] [--apertures]
+      [--circular N] [--dapbe] [--real] [--no-speed]
 
 * Speed: a 7240 x 5433 RGB raw (pitch 74.7, square, inverted, rotation
   0.4 degrees, vignetting 0.2, noise 0.01, the ``three_planes`` scene of
@@ -12,7 +13,19 @@ Run:  python benchmarks/bench_calibrate.py [--repeat N] [--sweep N] [--seed S]
   signs, noise 0-0.02, vignetting 0-0.4, about 24 micro-images across,
   at most 2000 px) and the distribution of the errors against the issue's
   limits (pitch 0.02 px, rotation 0.05 deg, offset 0.3 px).
-* ``--dapbe`` (with ``--sweep``): per case also the PSNR against the
+* ``--apertures`` (with ``--sweep``): half the raws (the same cameras and
+  scenes as without it) get circular micro-images with dark gaps, radius
+  0.8-0.95 of half the pitch.
+* ``--circular N``: N raws of issue 16's class (hexagonal circular
+  micro-images, pitch 32 x 27.71, 40 x 31 of them, upright and inverted,
+  vignetting, noise, Bayer mosaics): pitch within 0.05 px, grid and
+  inversion right.
+* Every sweep also counts the wrong grids (a lattice more than 1 px off or
+  of the other type) and their confidence: none may reach 0.9 (issue 16);
+  a refused raw (InputError) is no wrong grid.
+* ``--real``: the seven real-image checks' images, with the detected
+  aperture radius and the time per image.
+* ``--dapbe`` (with ``--sweep`` or ``--circular``): per case also the PSNR against the
   ground truth (SPEC §4, 200 px high) of DAPBe with the detected camera
   (its origin moved to its micro-image nearest the true origin, so that
   both outputs have the same frame) and with the true one; the issue asks
@@ -32,7 +45,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from _calibrate_cases import dapbe_psnr, errors, on_true_origin, random_cases, render  # noqa: E402
+from _calibrate_cases import (circular_cases, dapbe_psnr, errors, on_true_origin, random_cases,  # noqa: E402
+                              render)
 
 from holo2d.calibrate import calibrate  # noqa: E402
 from holo2d.camera import Camera  # noqa: E402
@@ -80,39 +94,58 @@ def speed(repeat: int) -> None:
           f"inverted {cam.inverted}, confidence {cal.confidence:.2f}; stages {cal.diagnostics['seconds']}")
 
 
-def sweep(n: int, seed: int, with_dapbe: bool = False) -> None:
+def sweep(cases, with_dapbe: bool = False, pitch_limit: float = 0.02, offset_limit: float = 0.3) -> None:
     rows, fails = [], []
-    for case in random_cases(n, seed=seed):
+    for case in cases:
         s = render(case)
         t = time.perf_counter()
         try:
-            cam = calibrate(s.raw).camera
+            cal = calibrate(s.raw)
         except Exception as exc:  # a failure is a result here
             fails.append((case["id"], repr(exc)))
+            print(f"REFUSED {case['id']}: {exc}", flush=True)
             continue
+        cam = cal.camera
         e = errors(cam, s.camera)
         e["seconds"] = time.perf_counter() - t
-        e["ok"] = e["pitch"] <= 0.02 and e["rotation"] <= 0.05 and e["offset"] <= 0.3 and e["grid"] and e["inverted"]
+        e["confidence"] = cal.confidence
+        e["wrong_grid"] = e["pitch"] > 1.0 or not e["grid"]
+        e["ok"] = (e["pitch"] <= pitch_limit and e["rotation"] <= 0.05 and e["offset"] <= offset_limit
+                   and e["grid"] and e["inverted"])
+        e["psnr_true"] = e["psnr_auto"] = float("nan")
         rows.append((case, e))
         extra = ""
-        if with_dapbe:
+        if with_dapbe and not case.get("bayer"):
             e["psnr_true"], e["psnr_auto"] = dapbe_psnr(s, [s.camera, on_true_origin(cam, s.camera)])
             extra = f" DAPBe {e['psnr_true']:.2f} / {e['psnr_auto']:.2f} dB"
-        print(f"{'ok ' if e['ok'] else 'BAD'} {case['id']:48s} {case['scene']:12s} pitch {e['pitch']:.4f} "
+        radius = "-" if cam.aperture_radius is None else f"{cam.aperture_radius:.2f}"
+        print(f"{'ok ' if e['ok'] else 'BAD'} {case['id']:56s} {case['scene']:12s} pitch {e['pitch']:.4f} "
               f"rot {e['rotation']:.4f} offset {e['offset']:.3f} grid {e['grid']} inv {e['inverted']} "
-              f"{e['seconds']:.2f} s{extra}", flush=True)
+              f"conf {cal.confidence:.2f} radius {radius} {e['seconds']:.2f} s{extra}", flush=True)
+    n = len(cases)
     ok = sum(e["ok"] for _, e in rows)
-    print(f"\n{ok} of {n} within all limits; {len(fails)} raised: {fails}")
+    print(f"\n{ok} of {n} within all limits (pitch {pitch_limit} px, rotation 0.05 deg, offset "
+          f"{offset_limit} px, grid, inversion); {len(fails)} refused: {fails}")
+    wrong = [(c["id"], round(e["confidence"], 2)) for c, e in rows if e["wrong_grid"]]
+    print(f"  wrong grids {len(wrong)}: {wrong}; at confidence >= 0.9: "
+          f"{sum(1 for _, cf in wrong if cf >= 0.9)}")
+    if not rows:
+        return
     for key in ("pitch", "rotation", "offset"):
         v = np.array([e[key] for _, e in rows])
         print(f"  {key}: median {np.median(v):.4f}, 90th percentile {np.percentile(v, 90):.4f}, max {v.max():.4f}")
     print(f"  grid right {sum(e['grid'] for _, e in rows)}/{len(rows)}, "
           f"inversion right {sum(e['inverted'] for _, e in rows)}/{len(rows)}")
+    circ = [(c, e) for c, e in rows if c.get("aperture")]
+    if circ:
+        print(f"  circular micro-images: {sum(e['ok'] for _, e in circ)}/{len(circ)} within all limits, "
+              f"pitch within 0.05 px with grid and inversion right "
+              f"{sum(e['pitch'] <= 0.05 and e['grid'] and e['inverted'] for _, e in circ)}/{len(circ)}")
     runs = [e for _, e in rows if np.isfinite(e["psnr_true"])] if with_dapbe else []
     if runs:
         loss = np.array([e["psnr_true"] - e["psnr_auto"] for e in runs])
         print(f"  DAPBe loss (true - detected camera) on the {len(runs)} raws DAPBe can extract "
-              f"({len(rows) - len(runs)} have micro-images too small for its templates): median "
+              f"({len(rows) - len(runs)} Bayer or with micro-images too small for its templates): median "
               f"{np.nanmedian(loss):+.3f} dB, max {np.nanmax(loss):+.3f} dB, within 0.3 dB "
               f"{int(np.sum(loss <= 0.3))}/{len(runs)}, another frame (wrong grid) {int(np.isnan(loss).sum())}")
         ok = [e["psnr_true"] - e["psnr_auto"] for e in runs if e["ok"]]
@@ -121,18 +154,50 @@ def sweep(n: int, seed: int, with_dapbe: bool = False) -> None:
                   f"within 0.3 dB {sum(x <= 0.3 for x in ok)}/{len(ok)}")
 
 
+def real() -> None:
+    """The real images of the calibration checks: camera, confidence, aperture radius, time."""
+    import json
+
+    from holo2d.io import read_image
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from conftest import REAL_DATA
+
+    for src_json in sorted(REAL_DATA.glob("*/source.json")):
+        src = json.loads(src_json.read_text())
+        img = read_image(src_json.parent / src["file"])
+        white = read_image(src_json.parent / src["white_image"]) if "white_image" in src else None
+        for w in ([None, white] if white is not None else [None]):
+            t = time.perf_counter()
+            cal = calibrate(img, white=w)
+            dt = time.perf_counter() - t
+            c = cal.camera
+            radius = "none" if c.aperture_radius is None else f"{c.aperture_radius:.2f} px"
+            print(f"{src_json.parent.name:24s}{' (white)' if w is not None else '        '} pitch "
+                  f"{c.pitch_x:.3f} x {c.pitch_y:.3f} ({src['pitch_x']} x {src['pitch_y']}), {c.grid}, "
+                  f"{'inverted' if c.inverted else 'upright'}, confidence {cal.confidence:.2f}, aperture "
+                  f"radius {radius} ({cal.diagnostics['aperture'].get('reason', 'dark gaps')}), {dt:.2f} s",
+                  flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--sweep", type=int, default=0, help="also run a sweep of N random raws")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-speed", action="store_true")
-    ap.add_argument("--dapbe", action="store_true", help="with --sweep: DAPBe PSNR, detected vs true camera")
+    ap.add_argument("--dapbe", action="store_true", help="with --sweep / --circular: DAPBe PSNR, detected vs true camera")
+    ap.add_argument("--apertures", action="store_true", help="with --sweep: circular micro-images in half the raws")
+    ap.add_argument("--circular", type=int, default=0, help="N raws of the circular hexagonal class")
+    ap.add_argument("--real", action="store_true", help="the real images: camera, aperture radius, time")
     args = ap.parse_args(argv)
     if not args.no_speed:
         speed(args.repeat)
     if args.sweep:
-        sweep(args.sweep, args.seed, args.dapbe)
+        sweep(random_cases(args.sweep, seed=args.seed, apertures=args.apertures), args.dapbe)
+    if args.circular:
+        sweep(circular_cases(args.circular, seed=args.seed), args.dapbe, pitch_limit=0.05)
+    if args.real:
+        real()
 
 
 if __name__ == "__main__":

@@ -16,17 +16,25 @@ SCENES = ("three_planes", "slanted", "random", "plane")
 
 
 def make_case(i: int, pitch: float, rotation: float, *, grid: str, inverted: bool, noise: float,
-              vignetting: float, max_side: int = 1200, cells: int = 24, seed: int = 0) -> dict:
-    """One sweep case (a dict of the synthesize arguments and the true camera)."""
+              vignetting: float, max_side: int = 1200, cells: int = 24, seed: int = 0,
+              aperture: float = 0.0, bayer: bool = False, scene: str | None = None,
+              shape: tuple | None = None) -> dict:
+    """One sweep case (a dict of the synthesize arguments and the true camera).
+
+    ``aperture`` > 0 renders circular micro-images of that radius (relative to
+    half the pitch) with dark gaps between them; ``bayer`` an RGGB mosaic.
+    """
     rng = np.random.default_rng([seed, i])
     py = pitch * math.sqrt(3) / 2 if grid == "hex" else pitch
     cam = Camera(pitch_x=pitch, grid=grid, inverted=inverted, rotation=rotation,
                  offset_x=float(rng.uniform(0, pitch)), offset_y=float(rng.uniform(0, py)))
     h = int(np.clip(cells * pitch, 480, max_side))
+    extra = (f"-a{aperture:.2f}" if aperture else "") + ("-bayer" if bayer else "")
     return {"id": f"{i:02d}-{grid}-p{pitch:.2f}-r{rotation:+.2f}-{'inv' if inverted else 'up'}"
-                  f"-n{noise}-v{vignetting}",
-            "scene": SCENES[i % len(SCENES)], "camera": cam, "shape": (h, int(round(1.3 * h))),
-            "noise": noise, "vignetting": vignetting, "seed": i}
+                  f"-n{noise}-v{vignetting}{extra}",
+            "scene": scene or SCENES[i % len(SCENES)], "camera": cam,
+            "shape": shape or (h, int(round(1.3 * h))), "noise": noise, "vignetting": vignetting,
+            "seed": i, "aperture": aperture, "bayer": bayer}
 
 
 def ci_cases() -> list[dict]:
@@ -40,15 +48,45 @@ def ci_cases() -> list[dict]:
             for i, (p, r, inv, n, v) in enumerate(zip(pitches, rotations, inverted, noise, vignetting))]
 
 
-def random_cases(n: int, seed: int = 1, max_side: int = 2000) -> list[dict]:
-    """``n`` random cases for the benchmark sweep."""
+def random_cases(n: int, seed: int = 1, max_side: int = 2000, apertures: bool = False) -> list[dict]:
+    """``n`` random cases for the benchmark sweep.
+
+    With ``apertures`` half of them (drawn from a second generator, so that
+    the cameras and scenes are those of the plain sweep of the same seed)
+    get circular micro-images, radius 0.8-0.95 of half the pitch.
+    """
     rng = np.random.default_rng(seed)
+    rng_a = np.random.default_rng([seed, 16])
     out = []
     for i in range(n):
+        ap = float(rng_a.uniform(0.8, 0.95)) if rng_a.random() < 0.5 else 0.0
         out.append(make_case(i, float(rng.uniform(12, 80)), float(rng.uniform(-3, 3)),
                              grid=("square", "hex")[int(rng.integers(2))], inverted=bool(rng.integers(2)),
                              noise=float(rng.choice([0.0, 0.01, 0.02])),
-                             vignetting=float(rng.choice([0.0, 0.2, 0.4])), max_side=max_side, seed=seed))
+                             vignetting=float(rng.choice([0.0, 0.2, 0.4])), max_side=max_side, seed=seed,
+                             aperture=ap if apertures else 0.0))
+    return out
+
+
+def circular_cases(n: int, seed: int = 1) -> list[dict]:
+    """``n`` raws of issue 16's class: hexagonal circular micro-images with dark gaps.
+
+    Pitch 32 x 27.71, 40 x 31 micro-images, the three-planes or the slanted
+    scene, upright and inverted; radius 0.8-0.95 of half the pitch,
+    vignetting 0-0.4, noise 0-0.02, a Bayer mosaic in a third of them,
+    rotation 0 (as ``holo2d synth`` writes them) in half and up to 1.5
+    degrees in the others, random offsets.
+    """
+    rng = np.random.default_rng([seed, 32])
+    out = []
+    for i in range(n):
+        rot = 0.0 if i % 2 == 0 else float(rng.uniform(-1.5, 1.5))
+        out.append(make_case(i, 32.0, rot, grid="hex", inverted=bool(rng.integers(2)),
+                             noise=float(rng.choice([0.0, 0.01, 0.02])),
+                             vignetting=float(rng.choice([0.0, 0.2, 0.4])), seed=seed,
+                             aperture=float(rng.uniform(0.8, 0.95)), bayer=bool(rng.random() < 1 / 3),
+                             scene=("three_planes", "slanted")[i % 2],
+                             shape=(int(round(31 * 32 * math.sqrt(3) / 2)), 40 * 32)))
     return out
 
 
@@ -57,7 +95,8 @@ def render(case: dict):
     from holo2d.synth import synthesize
 
     return synthesize(case["scene"], camera=case["camera"], shape=case["shape"], seed=case["seed"],
-                      noise=case["noise"], vignetting=case["vignetting"], supersample=2)
+                      noise=case["noise"], vignetting=case["vignetting"], supersample=2,
+                      aperture=case.get("aperture", 0.0), bayer=case.get("bayer", False))
 
 
 def errors(found: Camera, true: Camera) -> dict:

@@ -58,3 +58,20 @@ def test_white_image_gives_the_recorded_pitch(name):
              (cam.offset_y + cam.crop[0] - src["offset_y"]) % cam.pitch_y]
         d = [min(v, p - v) for v, p in zip(d, (cam.pitch_x, cam.pitch_y))]
         assert max(d) <= 1.0, d
+
+
+@pytest.mark.parametrize("name", [n for n in FOLDERS if n == "georgiev_253a"]
+                         or [pytest.param("georgiev_253a", marks=MISSING)])
+def test_a_given_pitch_gives_the_grid_of_full_detection(name):
+    """Issue 16: ``--pitch 74.679 --inverted`` is a prior, not the whole camera (the offset
+    was reset to pitch / 2, 3.45 px off, and the rotation to 0)."""
+    src = _source(name)
+    img = read_image(REAL_DATA / name / src["file"])
+    auto = calibrate(img).camera
+    given = calibrate(img, given={"pitch": 74.679, "inverted": True}).camera
+    assert given.pitch_x == given.pitch_y == 74.679 and given.inverted and given.grid == auto.grid
+    assert abs(given.rotation - auto.rotation) < 0.005
+    d = [(given.offset_x + given.crop[2]) - (auto.offset_x + auto.crop[2]),
+         (given.offset_y + given.crop[0]) - (auto.offset_y + auto.crop[0])]
+    d = [abs((v + 0.5 * p) % p - 0.5 * p) for v, p in zip(d, (auto.pitch_x, auto.pitch_y))]
+    assert max(d) < 0.1, d

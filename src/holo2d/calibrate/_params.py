@@ -69,6 +69,8 @@ _APERTURE_CELLS = 150
 _GAP_DARK = 0.3
 #: ... and falls there within this fraction of the inscribed radius (20 to 80 % of the drop)
 _GAP_EDGE = 0.15
+#: ... or within this many pixels (the blur of a rim by the pixels and the optics)
+_GAP_BLUR = 1.5
 #: samples of the vignetting profile over rho = r / aperture_radius in [0, 1]
 _PROFILE_POINTS = 9
 #: support margin of the lens lattice over its best rival from which the confidence factor is 1

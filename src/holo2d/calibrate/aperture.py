@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from holo2d.calibrate._params import _APERTURE_CELLS, _GAP_DARK, _GAP_EDGE, _PROFILE_POINTS
+from holo2d.calibrate._params import _APERTURE_CELLS, _GAP_BLUR, _GAP_DARK, _GAP_EDGE, _PROFILE_POINTS
 from holo2d.calibrate.lattice import _directions, _lattice
 from holo2d.aperture import mean_micro_image, radial_profile
 from holo2d.camera import Camera, light_field
@@ -62,8 +62,8 @@ def aperture_model(image: np.ndarray, camera: Camera, points: int = _PROFILE_POI
     Returns ``(aperture_radius or None, vignetting, info)``.  A dark gap is
     found where the mean micro-image (:func:`mean_profile`) falls below
     ``_GAP_DARK`` of its brightest ring before the cell boundary, within a
-    rim of at most ``_GAP_EDGE`` of the inscribed radius (20 to 80 % of the
-    drop): a lens edge, not the slow fall of vignetting.  The radius is
+    rim of at most ``_GAP_EDGE`` of the inscribed radius or ``_GAP_BLUR`` px
+    (20 to 80 % of the drop): a lens edge, not the slow fall of vignetting.  The radius is
     where the profile crosses half-way between the brightest ring and the
     dark level; the profile is sampled at ``rho = i / (points - 1)`` of it,
     inside the rim's blur, relative to the brightest ring.
@@ -106,7 +106,7 @@ def aperture_model(image: np.ndarray, camera: Camera, points: int = _PROFILE_POI
 
     r80, r20 = crossing(0.8), crossing(0.2)
     info.update(edge_width=round(r20 - r80, 3))
-    if r20 - r80 > _GAP_EDGE * inscribed:
+    if r20 - r80 > max(_GAP_EDGE * inscribed, _GAP_BLUR):
         return None, (), dict(info, reason="a slow fall (vignetting), no lens rim")
     inner = max(r[0], r80 - 0.5)
     rho = np.linspace(0.0, 1.0, points)

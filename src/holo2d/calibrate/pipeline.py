@@ -302,6 +302,11 @@ def calibrate(image, white=None, given=None) -> Calibration:
     k0, l0, _, _ = cam.complete_range((h, w))
     ox, oy = cam.centre(k0, l0)
     cam = cam.replace(offset_x=ox, offset_y=oy)
+    aperture, t_ap0 = None, 0.0
+    if "aperture_radius" not in prior:
+        t_a = time.perf_counter()
+        cam, aperture = _on_the_discs(src, cam, moveable="offset_x" not in prior)
+        t_ap0 = time.perf_counter() - t_a
     t3 = time.perf_counter()
 
     # ---- 6. inversion from the disparity between neighbours
@@ -313,15 +318,13 @@ def calibrate(image, white=None, given=None) -> Calibration:
     diag["content_repeat_vs_pitch"] = round(content / cam.pitch_x, 4)
 
     # ---- the lens aperture: radius and vignetting profile (the white image where given)
-    t_inv = time.perf_counter()
     if "aperture_radius" in prior:
         cam = cam.replace(aperture_radius=prior["aperture_radius"], vignetting=tuple(prior.get("vignetting", ())))
         diag["aperture"] = {"from": "given"}
     else:
-        radius, profile, ainfo = aperture_model(src, cam)
+        radius, profile, ainfo = aperture
         cam = cam.replace(aperture_radius=radius, vignetting=profile)
         diag["aperture"] = ainfo
-    t_ap = time.perf_counter()
 
     # ---- 7. crop window of complete micro-images
     from holo2d.preprocess import complete_window
@@ -331,8 +334,8 @@ def calibrate(image, white=None, given=None) -> Calibration:
     diag["micro_images"] = list(cam.complete_range((raw_shape[0] - up - down, raw_shape[1] - left - right))[2:])
     t4 = time.perf_counter()
     diag["seconds"] = {"lattice": round(t2 - t_start - t_refine, 3), "candidates": len(tried),
-                       "refine": round(t3 - t2 + t_refine, 3), "inversion_crop": round(t4 - t3 - (t_ap - t_inv), 3),
-                       "aperture": round(t_ap - t_inv, 3), "total": round(t4 - t_start, 3)}
+                       "refine": round(t3 - t2 + t_refine - t_ap0, 3), "inversion_crop": round(t4 - t3, 3),
+                       "aperture": round(t_ap0, 3), "total": round(t4 - t_start, 3)}
     implied = {"pitch_y"} if "pitch_x" in prior else set()      # from the grid
     diag["detected"] = [k for k in ("pitch_x", "pitch_y", "offset_x", "offset_y", "rotation", "grid", "inverted",
                                     "aperture_radius", "vignetting") if k not in prior and k not in implied]
@@ -400,3 +403,46 @@ def _ambiguous_message(pitch: float, grid: str, rival, bp: int) -> str:
             f"{alt['pitch_x']:.3f} px (x {rival[0]:.4g}{', turned %g degrees' % rival[1] if rival[1] else ''}) "
             f"explain the image about as well; choose one with --pitch {pitch:.3f} --grid {grid} "
             f"or {alt['option']}")
+
+
+def _on_the_discs(src: np.ndarray, cam: Camera, moveable: bool = True):
+    """The camera's centres on the lit discs, and its aperture model (:func:`aperture_model`).
+
+    The boundary lines fix the lattice up to a shift by half their period
+    along a direction (a quarter of the pitch on hexagonal grids) or onto a
+    hexagon vertex; where the image has dark gaps, a mean micro-image
+    centred off its disc shows no gap.  Where the offset found shows none,
+    the centre of the bright discs (the phases of the intensity at the
+    reciprocal basis vectors, :func:`holo2d.calibrate.offset._centre`, on a
+    central window) is tried, and taken where it shows one (``moveable``).
+    Returns ``(camera, (radius, profile, info))``.
+    """
+    found = aperture_model(src, cam)
+    if found[0] is not None or not moveable:
+        return cam, found
+    h, w = src.shape[:2]
+    A = _lattice(cam.pitch_x, cam.pitch_y, cam.rotation, cam.grid)
+    f = min(1.0, math.sqrt(min(2000 * abs(float(np.linalg.det(A))), 4e6) / (h * w)))
+    ch, cw = max(MIN_SIDE, int(h * f)), max(MIN_SIDE, int(w * f))
+    y0, x0 = (h - ch) // 2, (w - cw) // 2
+    c = _centre(_block_gray(src[y0:y0 + ch, x0:x0 + cw], 1), _recip(A), 0.0) + np.array([x0, y0], float)
+    # snapped to the symmetry point of the boundaries nearest it (a sixth of the lattice vectors
+    # holds every one of them), which the boundaries fix more precisely than the phases do
+    base = np.array([cam.offset_x, cam.offset_y])
+    snaps = [base + A @ np.array([i / 6, j / 6]) for i in range(6) for j in range(6)]
+
+    def gap(x):
+        n = np.round(np.linalg.solve(A, x - c))
+        return min(float(np.linalg.norm(x - c - A @ (n + (a, b)))) for a in (-1, 0, 1) for b in (-1, 0, 1))
+    near = min(snaps, key=gap)
+    if gap(near) < 0.25:
+        c = near
+    moved = cam.replace(offset_x=float(c[0]), offset_y=float(c[1]))
+    k0, l0, _, _ = moved.complete_range((h, w))
+    ox, oy = moved.centre(k0, l0)
+    moved = moved.replace(offset_x=ox, offset_y=oy)
+    got = aperture_model(src, moved)
+    if got[0] is None:
+        return cam, found
+    got[2]["moved_onto_the_discs"] = True
+    return moved, got
