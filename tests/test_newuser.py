@@ -111,7 +111,7 @@ def test_method_options_are_checked_before_reading(cli, tmp_path, capsys):
     assert cli(["extract", missing, "-o", tmp_path / "o.png", "--method", "sspbe"]) == 2
     assert time.perf_counter() - t0 < 1.0
     assert _err(capsys) == ("holo2d: error: method 'sspbe' needs a patch size; give --patch M "
-                            "(the focus plane, in samples) or use --method dapbe")
+                            f"(the focus plane, in samples) or use --method {DEFAULT}")
     assert cli(["extract", missing, "-o", tmp_path / "o.png", "--patch", 4]) == 2
     assert _err(capsys) == (f"holo2d: error: method '{DEFAULT}' chooses its own patch sizes; "
                             "drop --patch")

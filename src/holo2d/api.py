@@ -121,7 +121,7 @@ def check_options(method: str, patch=None, **options) -> dict:
     if m.takes_patch:
         if patch is None:
             raise InputError(f"method '{method}' needs a patch size; give --patch M "
-                             "(the focus plane, in samples) or use --method dapbe")
+                             f"(the focus plane, in samples) or use --method {DEFAULT}")
         params["patch"] = float(patch)
     elif patch is not None:
         raise InputError(f"method '{method}' chooses its own patch sizes; drop --patch")
