@@ -70,7 +70,7 @@ def _camera_from_options(o):
         given.pop("confidence", None)
         if "pitch" in given:
             given.setdefault("pitch_x", given["pitch"])
-            if given.get("grid", "square") == "square":
+            if given.get("grid") == "square":
                 given.setdefault("pitch_y", given["pitch"])
             given.pop("pitch")
     if not given and not geometry and not o.get("white"):
