@@ -447,9 +447,31 @@ def _extract(job: BatchJob, s: Settings) -> tuple[list, object]:
 
 
 def _remove_parts(path: Path) -> None:
-    """Temporary files that a killed write of ``path`` left (:func:`holo2d.io.atomic_path`)."""
-    for part in path.parent.glob(f".{glob.escape(path.name)}.*.part*"):
-        part.unlink(missing_ok=True)
+    """What a killed write of ``path`` left beside it: ``.<name>.*`` temporary files and folders.
+
+    :func:`holo2d.io.atomic_path` writes ``.<name>.XXXX.part``; ``extract -y`` sets a video
+    aside in ``.<name>.old-XXXX/``.  Both are hidden names that no output has.
+    """
+    import shutil
+
+    for part in path.parent.glob(f".{glob.escape(path.name)}.*"):
+        if part.is_dir():
+            shutil.rmtree(part, ignore_errors=True)
+        else:
+            part.unlink(missing_ok=True)
+
+
+def _sweep(folders) -> None:
+    """Remove what killed tasks left in ``folders``: hidden ``*.part*`` files, ``*.old-*`` folders."""
+    import shutil
+
+    for folder in folders:
+        for entry in itertools.chain(folder.glob(".*.part"), folder.glob(".*.part.*"),
+                                     folder.glob(".*.old-*")):
+            if entry.is_dir():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
 
 
 def _outputs_exist(record: dict, out: Path) -> bool:
@@ -764,8 +786,7 @@ def run_batch(inputs, out, settings: Settings | None = None, *, scheduler: str |
             _run_jobs(client, todo, settings, settings_json, out, manifest, records, progress)
         finally:
             manifest.flush()
-            for job in todo:              # what killed tasks left: nothing runs now
-                _remove_parts(Path(job.output))
+            _sweep({Path(job.output).parent for job in todo})   # nothing runs now
             (out / PROBE).unlink(missing_ok=True)
             client.close()
             if cluster is not None:
