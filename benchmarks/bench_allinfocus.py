@@ -56,8 +56,7 @@ CASES = [
     ("plane", "plane", "square", 36.0, (30, 22), {}, {}),
 ]
 NOISY = {"noise": 0.01, "vignetting": 0.3}
-ABLATION = [("RPBe", {}), ("- per-pixel edges (R7)", {"edges": False}),
-            ("- robust pass (R6)", {"tau": None}),
+ABLATION = [("RPBe", {}), ("- depth edges (R6)", {"edges": False}),
             ("- lens aperture (R4)", {"lens_aperture": False}),
             ("- sub-pixel (R1)", {"subpixel": False}),
             ("- regularisation (R2-R3)", {"regularise": False}),
@@ -79,9 +78,9 @@ def seam(img):
         return float("nan")
 
 
-def best_sspbe(lf, gt, m_range, out_height):
+def best_sspbe(lf, gt, m_range, out_height, step=0.5):
     best = (-np.inf, 0.0, None)
-    for m in np.arange(np.floor(m_range[0]), np.ceil(m_range[1]) + 0.25, 0.5):
+    for m in np.arange(np.floor(m_range[0]), np.ceil(m_range[1]) + step / 2, step):
         img = project_blend(lf, float(m), out_height=out_height)
         p, s = scores(img, gt)
         if p > best[0]:
@@ -95,7 +94,7 @@ def timed(fn):
     return out, time.perf_counter() - t
 
 
-def run_case(case, inverted, noisy, seed, ablation=False, scales=(1.0, 0.33)):
+def run_case(case, inverted, noisy, seed, ablation=False, scales=(1.0, 0.33), step=0.5):
     name, scene, grid, pitch, mi, sopts, ropts = case
     cam = Camera(pitch_x=pitch, grid=grid, inverted=inverted)
     opts = dict(sopts, **ropts, **(NOISY if noisy else {}))
@@ -111,12 +110,12 @@ def run_case(case, inverted, noisy, seed, ablation=False, scales=(1.0, 0.33)):
         d, td2 = timed(lambda: dapbe(lf, out_height=h))
         pd, sd = scores(d, gt)
         pr, sr = scores(r, gt)
-        pb, sb, mb = best_sspbe(lf, gt, s.scene.m_range, h)
+        pb, sb, mb = best_sspbe(lf, gt, s.scene.m_range, h, step)
         row = {"case": name, "inverted": inverted, "noisy": noisy, "scale": scale,
                "dapbe": [pd, sd], "rpbe": [pr, sr], "sspbe_best": [pb, sb, mb],
                "seam": {"gt": seam(gt), "dapbe": seam(d), "rpbe": seam(r)},
                "time": {"dapbe": min(td, td2), "rpbe": tr}}
-        if ablation:
+        if ablation and scale == 1.0:
             row["ablation"] = {label: scores(rpbe(lf, out_height=h, **kw), gt)
                                for label, kw in ABLATION}
         rows.append(row)
@@ -127,13 +126,16 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seed", type=int, default=301)
     ap.add_argument("--quick", action="store_true", help="upright clean only, one scale")
+    ap.add_argument("--two", action="store_true",
+                    help="two variants only: upright clean and inverted noisy")
+    ap.add_argument("--sspbe-step", type=float, default=0.5, help="M step of the SSPBe oracle")
     ap.add_argument("--ablation", action="store_true")
     ap.add_argument("--cases", default="", help="comma-separated case names (default all)")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     cases = [c for c in CASES if not a.cases or c[0] in a.cases.split(",")]
-    variants = [(False, False)] if a.quick else [(False, False), (True, False), (False, True),
-                                                   (True, True)]
+    variants = ([(False, False)] if a.quick else [(False, False), (True, True)] if a.two
+                else [(False, False), (True, False), (False, True), (True, True)])
     scales = (1.0,) if a.quick else (1.0, 0.33)
     # compile the kernels before anything is timed
     warm = synthesize("plane", camera=Camera(pitch_x=32, grid="hex"), micro_images=(12, 10))
@@ -145,7 +147,7 @@ def main(argv=None):
     print("|---|---|---|---|---|---|---|---|---|")
     for case in cases:
         for inverted, noisy in variants:
-            for r in run_case(case, inverted, noisy, a.seed, a.ablation, scales):
+            for r in run_case(case, inverted, noisy, a.seed, a.ablation, scales, a.sspbe_step):
                 rows.append(r)
                 sm = r["seam"]
                 print(f"| {r['case']} | {'y' if inverted else ''} | {'y' if noisy else ''} | "
@@ -155,12 +157,13 @@ def main(argv=None):
                       f"{sm['dapbe']:.3f} / {sm['rpbe']:.3f} | {r['time']['dapbe']:.2f} / "
                       f"{r['time']['rpbe']:.2f} |", flush=True)
     if a.ablation:
-        print("\n| component | mean dB | mean SSIM | dB vs full |")
+        print("\n| RPBe without | mean dB | mean SSIM | dB vs full |")
         print("|---|---|---|---|")
-        full = np.mean([r["ablation"]["RPBe"][0] for r in rows])
+        abl = [r["ablation"] for r in rows if "ablation" in r]
+        full = np.mean([r["RPBe"][0] for r in abl])
         for label, _ in ABLATION:
-            p = np.mean([r["ablation"][label][0] for r in rows])
-            s = np.mean([r["ablation"][label][1] for r in rows])
+            p = np.mean([r[label][0] for r in abl])
+            s = np.mean([r[label][1] for r in abl])
             print(f"| {label} | {p:.2f} | {s:.3f} | {p - full:+.2f} |")
     ratio = np.median([r["time"]["rpbe"] / r["time"]["dapbe"] for r in rows])
     gain = np.mean([r["rpbe"][0] - r["dapbe"][0] for r in rows])

@@ -5,44 +5,49 @@ The data flow follows thesis Fig. 4.1::
     read -> Camera (grid) -> preprocess -> light_field (4D view)
          -> method (patch sizes, integral projection, blending) -> condition
 
+Every name below is loaded on first use, so ``import holo2d`` (and the
+command line's start) costs no NumPy, SciPy or numba until something is
+computed (docs/benchmarks.md).
+
 Quick start
 -----------
 >>> import holo2d                                      # doctest: +SKIP
 >>> raw = holo2d.read("raw.png")                       # doctest: +SKIP
 >>> img = holo2d.extract(raw, holo2d.Camera(pitch_x=75, inverted=True))  # doctest: +SKIP
 """
-from holo2d.api import extract, prepare, read, render
-from holo2d.camera import Camera, LightField, light_field
 from holo2d.errors import InputError
-from holo2d.io import read_image, read_sequence, write_image
 
 __version__ = "0.1.0"
 
-__all__ = ["Camera", "LightField", "light_field", "read", "read_image", "read_sequence",
-           "write_image", "prepare", "render", "extract", "InputError", "rpbe", "dapbe",
-           "calibrate", "methods", "extract_sequence"]
+#: public name -> (module, attribute); attribute None = the module itself
+_LAZY = {
+    "extract": ("holo2d.api", "extract"), "prepare": ("holo2d.api", "prepare"),
+    "read": ("holo2d.api", "read"), "render": ("holo2d.api", "render"),
+    "Camera": ("holo2d.camera", "Camera"), "LightField": ("holo2d.camera", "LightField"),
+    "light_field": ("holo2d.camera", "light_field"),
+    "read_image": ("holo2d.io", "read_image"), "read_sequence": ("holo2d.io", "read_sequence"),
+    "write_image": ("holo2d.io", "write_image"),
+    "rpbe": ("holo2d.render.rpbe", "rpbe"),           # the default all-in-focus method
+    "dapbe": ("holo2d.dapbe", None),                  # the thesis's method: a module (.dapbe)
+    "calibrate": ("holo2d.calibrate", "calibrate"),
+    "extract_sequence": ("holo2d.sequence", "extract_sequence"),
+    "methods": ("holo2d.methods", None), "synth": ("holo2d.synth", None),
+    "metrics": ("holo2d.metrics", None),
+}
+
+__all__ = ["InputError", *_LAZY]
 
 
-def __getattr__(name):  # lazy: heavy or optional parts load on first use
-    if name == "rpbe":  # the default all-in-focus method (a function)
-        from holo2d.render.rpbe import rpbe
-        return rpbe
-    if name == "dapbe":  # the thesis's method: the module holo2d.dapbe (its function: .dapbe)
-        import holo2d.dapbe as dapbe
-        return dapbe
-    if name == "calibrate":
-        from holo2d.calibrate import calibrate
-        return calibrate
-    if name == "extract_sequence":
-        from holo2d.sequence import extract_sequence
-        return extract_sequence
-    if name == "methods":
-        import holo2d.methods as methods
-        return methods
-    if name == "synth":
-        import holo2d.synth as synth
-        return synth
-    if name == "metrics":
-        import holo2d.metrics as metrics
-        return metrics
-    raise AttributeError(f"module 'holo2d' has no attribute {name!r}")
+def __getattr__(name):
+    try:
+        module, attr = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module 'holo2d' has no attribute {name!r}") from None
+    import importlib
+
+    mod = importlib.import_module(module)
+    return mod if attr is None else getattr(mod, attr)
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))

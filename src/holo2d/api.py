@@ -147,6 +147,16 @@ class Extraction:
     extras: dict = field(default_factory=dict)
 
 
+def _compile_notice():
+    """:func:`holo2d.jit.first_run` for the shared projection kernel and the NCC search."""
+    from holo2d.jit import first_run
+    from holo2d.patches import similarity
+    from holo2d.render import projection
+
+    kernels = [getattr(similarity, n) for n in dir(similarity) if n.endswith("_kernel")]
+    return first_run([projection._blend_kernel_scatter, *kernels])
+
+
 def render(lf: LightField, method: str = DEFAULT, *, pov=(0.0, 0.0), patch=None,
            height: int | None = None, fit: str = "crop", patch_map: bool = False,
            exposure: float = 1.0, flip: str | None = None, **options) -> Extraction:
@@ -183,11 +193,12 @@ def render(lf: LightField, method: str = DEFAULT, *, pov=(0.0, 0.0), patch=None,
     params = check_options(method, patch, **options)
     pov = (float(pov[0]), float(pov[1]))
     pmap = None
-    if m.has_patch_map and patch_map:
-        res = m.func(lf, pov=pov, out_height=height, return_intermediates=True, **params)
-        image, pmap = res.image, res.patch_map
-    else:
-        image = m.func(lf, pov=pov, out_height=height, **params)
+    with _compile_notice():
+        if m.has_patch_map and patch_map:
+            res = m.func(lf, pov=pov, out_height=height, return_intermediates=True, **params)
+            image, pmap = res.image, res.patch_map
+        else:
+            image = m.func(lf, pov=pov, out_height=height, **params)
     x0, y0, x1, y1 = lf.extent
     if height is None and image.shape[0] > lf.shape[0]:
         height = int(lf.shape[0])      # native, but never taller than the raw

@@ -33,6 +33,7 @@ from pathlib import Path
 from holo2d import api
 from holo2d.camera import Camera
 from holo2d.errors import InputError
+from holo2d.methods import DEFAULT
 from holo2d.io import (atomic_path, atomic_write, check_output_path, read_image, refuse_existing,
                        sequence_paths, tagged_path, write_image)
 from holo2d.progress import progress
@@ -188,7 +189,7 @@ def _resume_state(work: Path, record: dict, camera: Camera | None) -> Camera | N
     return Camera.from_dict(previous["camera"])
 
 
-def extract_sequence(source, output, camera: Camera | None = None, method: str = "dapbe", *,
+def extract_sequence(source, output, camera: Camera | None = None, method: str = DEFAULT, *,
                      pov=(0.0, 0.0), views=None, patch=None, height: int | None = 1080,
                      fit: str = "crop", bits: int = 8, fps: float | None = None, crf: int = 18,
                      **options) -> SequenceResult:

@@ -371,6 +371,8 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
         out = np.empty_like(args[0])
         _merge_choose(*args, out)
         image = out[..., 0] if gray else out
+    # the lens-gain correction (R4) may lift a sample a hair above full scale
+    np.clip(image, 0.0, 1.0, out=image)
     if not return_intermediates:
         return image
     return RpbeResult(image, ps, q, conf, reliable, on_edge, pov)
