@@ -142,6 +142,25 @@ def test_the_worker_skips_an_input_whose_content_gives_the_recorded_key(dataset,
     assert (tmp_path / "a0.png").read_bytes() == (dataset["ref"] / "plane0" / "a0.png").read_bytes()
 
 
+def test_a_task_writes_every_output_of_extract_with_the_batch_names(dataset, tmp_path, cli):
+    """Stereo pair, anaglyph and patch map: the files and bytes of `holo2d extract`."""
+    raw, toml = dataset["ds"] / "top.png", dataset["cams"]["top.png"]
+    extra = ["--stereo", 2, "--anaglyph", "--patch-map"]
+    s = settings_from_args([*OPTS, *extra])
+    job = BatchJob(str(raw), str(tmp_path / "out" / "top.png"), False, str(toml), _sha(toml))
+    rec = run_task(job, s, s.to_json(), str(tmp_path / "out"), __version__)
+    assert rec["status"] == "done", rec["error"]
+    names = ["top_anaglyph.png", "top_left.png", "top_patch_map.npy", "top_patch_map.png",
+             "top_right.png"]
+    assert sorted(rec["outputs"]) == names
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == names
+    ref = tmp_path / "ref"
+    ref.mkdir()
+    assert cli(["extract", raw, "-o", ref / "top.png", "--camera", toml, *OPTS, *extra[:-1],
+                "--patch-map", ref / "top_patch_map.npy"]) == 0
+    assert _files(tmp_path / "out") == _files(ref)
+
+
 # ----------------------------------------------------------------------------- bad input
 def _free_port() -> int:
     with socket.socket() as s:
@@ -265,11 +284,14 @@ def cluster(cluster_boot, dataset):
     from distributed import Client
 
     deadline = time.monotonic() + 90
-    while not cluster_boot["file"].exists():
-        assert time.monotonic() < deadline and cluster_boot["procs"][0].poll() is None, \
-            "the dask scheduler did not start"
-        time.sleep(0.1)
-    address = json.loads(cluster_boot["file"].read_text())["address"]
+    while True:                       # the scheduler writes its file in place: read it whole
+        try:
+            address = json.loads(cluster_boot["file"].read_text())["address"]
+            break
+        except (OSError, ValueError, KeyError):
+            assert time.monotonic() < deadline and cluster_boot["procs"][0].poll() is None, \
+                "the dask scheduler did not start"
+            time.sleep(0.1)
     client = Client(address, timeout="30s")
     client.wait_for_workers(2, timeout=90)
     yield {"address": address, "client": client, "workers": cluster_boot["workers"]}

@@ -788,10 +788,30 @@ def run_batch(inputs, out, settings: Settings | None = None, *, scheduler: str |
             manifest.flush()
             _sweep({Path(job.output).parent for job in todo})   # nothing runs now
             (out / PROBE).unlink(missing_ok=True)
+            if cluster is not None:      # our own workers, all done: no slow interpreter exit
+                with contextlib.suppress(Exception):
+                    client.run(_exit_quickly)
             client.close()
             if cluster is not None:
                 cluster.close()
     return result
+
+
+def _exit_quickly() -> None:
+    """On a local worker at the end: skip the interpreter's teardown when the process exits.
+
+    Tearing down numba and LLVM takes a worker process 1.5-3 s (this machine), which the
+    nanny waits for; every file is written and closed, so nothing of it is needed.
+    """
+    import atexit
+
+    def now():
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        os._exit(0)
+
+    atexit.register(now)
 
 
 @contextlib.contextmanager
