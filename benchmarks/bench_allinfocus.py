@@ -18,9 +18,11 @@ Every method gets the true camera.  Scores are PSNR and SSIM against the
 ground truth at two output scales (the X plane, ~1.0x the raw, and 0.33x),
 4 border pixels left out; ``sspbe*`` is the best single patch size over
 the scene's M range in steps of 0.5, chosen against the ground truth (an
-oracle: no automatic method can pick better).  ``seam`` is the periodic
-seam index of :func:`holo2d.metrics.seam.periodic_seam` where available, a
-measure of a pattern at the micro-image pitch.  Times are per call in this
+oracle: no automatic method can pick better).  ``pitch pattern`` is
+:func:`pitch_pattern`: the error's power at the micro-lens lattice's
+frequencies over the power of its ring (about 1 = no pattern at the pitch;
+the JSON also has the periodic seam index of
+:func:`holo2d.metrics.seam.periodic_seam`).  Times are per call in this
 process (numba compiled beforehand), DAPBe and RPBe alternated.
 
 Seeds: the constants of :mod:`holo2d.render.rpbe` were set on seeds
@@ -78,6 +80,44 @@ def seam(img):
         return float("nan")
 
 
+def pitch_pattern(img, gt, lf):
+    """Energy of the error ``img - gt`` at the micro-lens lattice's first-order frequencies.
+
+    The luminance error's power spectrum at the reciprocal-lattice vectors
+    of the micro-image grid (scaled to the output), each the maximum of a
+    3 x 3 neighbourhood, over the median power of the ring of radii within
+    +/- 20 % of theirs: about 1 when the error has no pattern at the pitch,
+    large for a honeycomb or checker pattern.
+    """
+    e = np.asarray(img, np.float64) - gt
+    if e.ndim == 3:
+        e = e.mean(axis=-1)
+    e = e - e.mean()
+    h, w = e.shape
+    power = np.abs(np.fft.fft2(e)) ** 2
+    cam = lf.camera
+    x0, y0, x1, y1 = lf.extent
+    sx, sy = w / (x1 - x0), h / (y1 - y0)
+    t = np.radians(cam.rotation)
+    rot = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+    a1 = rot @ [cam.pitch_x, 0.0]
+    a2 = rot @ ([cam.pitch_x / 2, cam.pitch_y] if cam.grid == "hex" else [0.0, cam.pitch_y])
+    A = np.array([[a1[0] * sx, a2[0] * sx], [a1[1] * sy, a2[1] * sy]])
+    B = np.linalg.inv(A).T                       # columns: reciprocal vectors, cycles / px
+    freqs = [B[:, 0], B[:, 1]] + ([B[:, 0] - B[:, 1]] if cam.grid == "hex" else [])
+    fy = np.fft.fftfreq(h)[:, None]
+    fx = np.fft.fftfreq(w)[None, :]
+    radius = np.hypot(fx, fy)
+    ratios = []
+    for f in freqs:
+        i, j = int(round(f[1] * h)) % h, int(round(f[0] * w)) % w
+        peak = max(power[(i + di) % h, (j + dj) % w] for di in (-1, 0, 1) for dj in (-1, 0, 1))
+        r = np.hypot(*f)
+        ring = power[(radius > 0.8 * r) & (radius < 1.2 * r)]
+        ratios.append(peak / max(np.median(ring), 1e-30))
+    return float(np.mean(ratios))
+
+
 def best_sspbe(lf, gt, m_range, out_height, step=0.5):
     best = (-np.inf, 0.0, None)
     for m in np.arange(np.floor(m_range[0]), np.ceil(m_range[1]) + step / 2, step):
@@ -114,6 +154,7 @@ def run_case(case, inverted, noisy, seed, ablation=False, scales=(1.0, 0.33), st
         row = {"case": name, "inverted": inverted, "noisy": noisy, "scale": scale,
                "dapbe": [pd, sd], "rpbe": [pr, sr], "sspbe_best": [pb, sb, mb],
                "seam": {"gt": seam(gt), "dapbe": seam(d), "rpbe": seam(r)},
+               "pattern": {"dapbe": pitch_pattern(d, gt, lf), "rpbe": pitch_pattern(r, gt, lf)},
                "time": {"dapbe": min(td, td2), "rpbe": tr}}
         if ablation and scale == 1.0:
             row["ablation"] = {label: scores(rpbe(lf, out_height=h, **kw), gt)
@@ -129,6 +170,7 @@ def main(argv=None):
     ap.add_argument("--two", action="store_true",
                     help="two variants only: upright clean and inverted noisy")
     ap.add_argument("--sspbe-step", type=float, default=0.5, help="M step of the SSPBe oracle")
+    ap.add_argument("--one-scale", action="store_true", help="the X-plane scale (1.0) only")
     ap.add_argument("--ablation", action="store_true")
     ap.add_argument("--cases", default="", help="comma-separated case names (default all)")
     ap.add_argument("--json", default=None)
@@ -136,25 +178,25 @@ def main(argv=None):
     cases = [c for c in CASES if not a.cases or c[0] in a.cases.split(",")]
     variants = ([(False, False)] if a.quick else [(False, False), (True, True)] if a.two
                 else [(False, False), (True, False), (False, True), (True, True)])
-    scales = (1.0,) if a.quick else (1.0, 0.33)
+    scales = (1.0,) if a.quick or a.one_scale else (1.0, 0.33)
     # compile the kernels before anything is timed
     warm = synthesize("plane", camera=Camera(pitch_x=32, grid="hex"), micro_images=(12, 10))
     wlf = light_field(warm.raw, warm.camera)
     dapbe(wlf), rpbe(wlf)
     rows = []
     print("| case | inv | noisy | scale | DAPBe dB / SSIM | RPBe dB / SSIM | best SSPBe dB / SSIM (M) "
-          "| seam GT / DAPBe / RPBe | time DAPBe / RPBe s |")
+          "| pitch pattern DAPBe / RPBe | time DAPBe / RPBe s |")
     print("|---|---|---|---|---|---|---|---|---|")
     for case in cases:
         for inverted, noisy in variants:
             for r in run_case(case, inverted, noisy, a.seed, a.ablation, scales, a.sspbe_step):
                 rows.append(r)
-                sm = r["seam"]
+                pt = r["pattern"]
                 print(f"| {r['case']} | {'y' if inverted else ''} | {'y' if noisy else ''} | "
                       f"{r['scale']:.2f} | {r['dapbe'][0]:.2f} / {r['dapbe'][1]:.3f} | "
                       f"{r['rpbe'][0]:.2f} / {r['rpbe'][1]:.3f} | {r['sspbe_best'][0]:.2f} / "
-                      f"{r['sspbe_best'][1]:.3f} ({r['sspbe_best'][2]:g}) | {sm['gt']:.3f} / "
-                      f"{sm['dapbe']:.3f} / {sm['rpbe']:.3f} | {r['time']['dapbe']:.2f} / "
+                      f"{r['sspbe_best'][1]:.3f} ({r['sspbe_best'][2]:g}) | {pt['dapbe']:.1f} / "
+                      f"{pt['rpbe']:.1f} | {r['time']['dapbe']:.2f} / "
                       f"{r['time']['rpbe']:.2f} |", flush=True)
     if a.ablation:
         print("\n| RPBe without | mean dB | mean SSIM | dB vs full |")

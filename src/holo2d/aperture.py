@@ -73,8 +73,8 @@ def radial_gain(lf: LightField, step: float = GAIN_STEP, gain_min: float = GAIN_
     ``g[i]`` is the relative gain at ``r = i * step`` sensor samples from the
     micro-image centre (docs/rpbe.md Eq. R4): from the camera's aperture
     model when it has one, else from the raw's :func:`mean_micro_image`
-    (its ring means, each ring at most its inner neighbour — a lens only
-    darkens outwards —, scaled so that the brightest central rings are 1).
+    (its ring means smoothed over one sample, scaled so that the centre is
+    1, each ring at most its inner neighbour: a lens only darkens outwards).
     The table ends where the sample box ends; beyond it the kernel takes no
     sample.
 
@@ -115,14 +115,16 @@ def radial_gain(lf: LightField, step: float = GAIN_STEP, gain_min: float = GAIN_
     # the value of their neighbours; the table ends with the last ring
     rings = np.arange(prof.size)
     prof = np.interp(rings, rings[ok], prof[ok])
-    # the central rings (a quarter of the micro-image) are the reference, 1;
-    # outside them a lens only darkens outwards: the running minimum, which
-    # also keeps a bright ring of the scene from lifting the rim
-    inner = max(1, int(round(0.25 * min(nx, ny) / step)))
-    ref = float(np.median(prof[:inner + 1]))
+    # smoothed over one sample of radius; the centre (the brightest of the
+    # rings within 2 samples) is the reference, 1; outwards a lens only
+    # darkens: the running minimum, which also keeps a bright ring of the
+    # scene from lifting the rim
+    width = max(1, int(round(1.0 / step)))
+    prof = np.convolve(np.pad(prof, width, mode="edge"), np.ones(2 * width + 1) / (2 * width + 1),
+                       mode="valid")
+    ref = float(np.max(prof[:max(1, int(2.0 / step)) + 1]))
     if not ref > 0:
         return np.ones(r.size), float(step), float(gain_min)
     rel = np.clip(prof / ref, 0.0, 1.0)
-    rel[:inner + 1] = 1.0
     table[:rel.size] = np.minimum.accumulate(rel)
     return table, float(step), float(gain_min)
