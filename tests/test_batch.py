@@ -20,9 +20,9 @@ import pytest
 
 from holo2d import __version__
 from holo2d.batch import (MANIFEST, PROBE, BatchJob, _probe, check_out, find_inputs, input_key,
-                          run_batch, run_task, settings_from_args, settings_id)
-from holo2d.errors import InputError
+                          plan_jobs, run_batch, run_task, settings_from_args, settings_id)
 from holo2d.camera import Camera
+from holo2d.errors import InputError
 from holo2d.io import write_image
 from holo2d.methods import DEFAULT
 from holo2d.synth import synthesize
@@ -206,6 +206,19 @@ def test_a_glob_reaches_only_the_folders_it_matches(dataset, tmp_path):
             check_out(bad, find_inputs([pattern]))
     with pytest.raises(InputError, match="inside the input folder"):
         check_out(ds / "x" / "y", find_inputs([str(ds / "**" / "*.png")]))
+
+
+def test_outputs_are_absolute_mirrored_paths_for_a_relative_out(dataset, tmp_path, monkeypatch):
+    """Workers elsewhere have another working folder: a task gets absolute paths."""
+    monkeypatch.chdir(tmp_path)
+    jobs = plan_jobs(find_inputs([dataset["ds"], dataset["ds"] / "top.png"]), Path("out"),
+                     settings_from_args(OPTS))
+    got = {os.path.relpath(j.output, tmp_path / "out"): j for j in jobs}
+    assert sorted(got) == sorted(str(Path(r).with_suffix(".mp4" if r.endswith(".mkv") else ".png"))
+                                 for r in dataset["cams"])
+    assert all(Path(j.output).is_absolute() and Path(j.source).is_absolute() for j in jobs)
+    assert got["plane1/deep/c0.png"].camera_file == str(dataset["cams"]["plane1/deep/c0.png"])
+    assert got["plane0/a0.png"].camera_file == str(dataset["ds"] / "plane0" / "camera.toml")
 
 
 def test_a_worker_that_cannot_see_out_or_runs_another_holo2d_is_named(tmp_path):

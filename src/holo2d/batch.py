@@ -317,6 +317,7 @@ class BatchJob:
 def plan_jobs(found, out: Path, settings: Settings) -> list[BatchJob]:
     """One :class:`BatchJob` per raw; refuses two raws that would write one output."""
     jobs, owner, hashes = [], {}, {}
+    out = Path(out).resolve()       # workers elsewhere have another working folder
     given = bool(settings.extract.get("camera"))
     for f in found:
         path, rel = f.path, f.rel
@@ -739,6 +740,7 @@ def run_batch(inputs, out, settings: Settings | None = None, *, scheduler: str |
     found = find_inputs(inputs)
     check_settings(settings, videos=any(f.path.suffix.lower() in VIDEO_SUFFIXES for f in found))
     made = check_out(out, found)
+    out = out.resolve()             # one spelling of OUT for every path below it
     try:
         manifest = Manifest.load(out)
         jobs = plan_jobs(found, out, settings)
