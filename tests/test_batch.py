@@ -16,6 +16,7 @@ import threading
 import time
 from pathlib import Path
 
+import dask
 import pytest
 
 from holo2d import __version__
@@ -28,8 +29,6 @@ from holo2d.methods import DEFAULT
 from holo2d.synth import synthesize
 from holo2d.video import write_video
 
-dask = pytest.importorskip("dask")
-distributed = pytest.importorskip("distributed")
 
 HEIGHT = 48
 CAM = Camera(pitch_x=20.0)                            # camera.toml of plane0/ and plane1/
