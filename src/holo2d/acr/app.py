@@ -194,7 +194,8 @@ def create_app(db_url: str | None = None, *, password: str, data_dir,
             session.execute(select(1))
         return PlainTextResponse("ok")
 
+    # the subjects' requests are the load: their router is matched first
+    app.include_router(subject.router)
     app.include_router(operator.router)
     app.include_router(exports.router)
-    app.include_router(subject.router)
     return app

@@ -421,22 +421,29 @@ def peek_next(conn, ref: SessionRef) -> TrialRef | None:
     return None if row is None else TrialRef(*row)
 
 
+_UNKNOWN = object()
+
+
 def next_trial(conn, ref: SessionRef, now: float | None = None, *,
-               lock=contextlib.nullcontext()) -> TrialRef | None:
+               lock=contextlib.nullcontext(), upcoming=_UNKNOWN) -> TrialRef | None:
     """Serve the subject's first unanswered trial (marked shown now); None when done.
 
-    ``lock`` (the app's writer lock) is held while writing only.
+    ``lock`` (the app's writer lock) is held while writing only.  ``upcoming``:
+    what :func:`peek_next` just gave on this connection (saves the first query).
     """
     for _ in range(5):
         now = time.time() if now is None else now
-        row = conn.execute(_SELECT_NEXT, {"b_subject": ref.subject_id}).first()
+        if upcoming is _UNKNOWN:
+            row = conn.execute(_SELECT_NEXT, {"b_subject": ref.subject_id}).first()
+        else:
+            row, upcoming = upcoming, _UNKNOWN
         if row is None:
             if ref.finished_at is None:
                 with lock:
                     conn.execute(_MARK_FINISHED, {"b_subject": ref.subject_id, "b_now": now})
                     conn.commit()
             return None
-        trial = TrialRef(*row)
+        trial = row if isinstance(row, TrialRef) else TrialRef(*row)
         with lock:
             result = conn.execute(_MARK_SHOWN, {"b_trial": trial.id, "b_shows": trial.shows,
                                                 "b_now": now, "b_new_shows": trial.shows + 1})

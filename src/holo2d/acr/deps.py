@@ -91,7 +91,8 @@ class AcrContext:
             self.flagged = set(session.scalars(select(ImageProblem.image_id)))
 
 
-def get_ctx(request: Request) -> AcrContext:
+async def get_ctx(request: Request) -> AcrContext:
+    """The app's :class:`AcrContext` (async: FastAPI runs a plain function in a thread)."""
     return request.app.state.acr
 
 
@@ -178,7 +179,7 @@ UploadForm = Annotated[Any, Depends(operator_upload)]
 
 def page(request: Request, name: str, status_code: int = 200, **context):
     """Render template ``name`` with the form token."""
-    ctx = get_ctx(request)
+    ctx = request.app.state.acr
     context.setdefault("csrf", ctx.csrf)
     return ctx.templates.TemplateResponse(request, name, context, status_code=status_code)
 

@@ -35,7 +35,7 @@ from starlette.concurrency import run_in_threadpool
 
 from holo2d.acr import core
 from holo2d.acr.db import SHOWN, TEST, TRAINING, VOTED, MISSED, Image, Subject, Trial
-from holo2d.acr.deps import MAX_DB_ID, AcrContext, Ctx, DbId, DbSession, page
+from holo2d.acr.deps import MAX_DB_ID, AcrContext, DbId, DbSession, page
 from holo2d.acr.images import read_stored
 
 __all__ = ["router", "VoteIn"]
@@ -115,7 +115,7 @@ def _next(ctx: AcrContext, token: str):
             path, sha256, _ = _image_meta(ctx, conn, upcoming.image_id)
             if not ctx.files.known_good(ctx.data_dir / path, sha256):
                 return ("check", upcoming.image_id, ctx.data_dir / path, sha256)
-        trial = core.next_trial(conn, ref, lock=ctx.write_lock)
+        trial = core.next_trial(conn, ref, lock=ctx.write_lock, upcoming=upcoming)
         if trial is None:
             ctx.refs[token] = ref._replace(finished_at=ref.finished_at or time.time())
             return {"done": True}
@@ -139,8 +139,13 @@ def _flag(ctx: AcrContext, image_id: int, problem: str | None) -> None:
         core.record_image_problem(conn, image_id, problem, lock=ctx.write_lock)
 
 
+# The three JSON routes below take the context from the request rather than as a
+# dependency (``Ctx``): FastAPI's dependency solving costs about 0.2 ms a request, a
+# quarter of these requests' own time (measured in-process), and they are the load.
+
 @router.get("/{token}/next")
-async def subject_next(token: str, ctx: Ctx):
+async def subject_next(token: str, request: Request):
+    ctx = request.app.state.acr
     for _ in range(3):
         result = await _db(ctx, _next, ctx, token)
         if isinstance(result, dict):
@@ -164,7 +169,8 @@ def _image(ctx: AcrContext, token: str, trial_id: int):
 
 
 @router.get("/{token}/image/{trial_id}")
-async def subject_image(token: str, trial_id: DbId, ctx: Ctx):
+async def subject_image(token: str, trial_id: DbId, request: Request):
+    ctx = request.app.state.acr
     row = await _db(ctx, _image, ctx, token, trial_id)
     if row is None:
         raise HTTPException(404, "this image is not on screen")
@@ -183,7 +189,8 @@ def _vote(ctx: AcrContext, token: str, body: VoteIn) -> str:
 
 
 @router.post("/{token}/vote")
-async def subject_vote(token: str, body: VoteIn, ctx: Ctx):
+async def subject_vote(token: str, body: VoteIn, request: Request):
+    ctx = request.app.state.acr
     status = await _db(ctx, _vote, ctx, token, body)
     if ctx.inline:
         await ctx.flusher.flush()  # answered once on disk (group commit)

@@ -138,7 +138,7 @@
 
   // a missing or damaged image file on the server: wait for the operator, no retry loop
   async function pause(resp) {
-    $("paused-message").textContent = await detail(resp);
+    $("paused-message").textContent = typeof resp === "string" ? resp : await detail(resp);
     show("paused");
     fullscreen(false);
     await waitForButton($("retry-button"));
@@ -160,8 +160,7 @@
       await img.decode();
       return true;
     } catch (err) {
-      status("This image cannot be shown by this browser. Please call the operator.");
-      await sleep(5000);
+      await pause("This browser cannot show this image. Please call the operator.");
       return false;
     }
   }
