@@ -19,7 +19,8 @@ the ablation):
 3. **The lens-aperture model** (R4): every sample is weighted by the
    relative gain of its micro-lens and corrected by it; samples outside
    the aperture get no weight (:mod:`holo2d.aperture`).  No dark gap enters
-   the blend.
+   the blend.  Where the gain stays above :data:`FLAT_GAIN` over the
+   blending kernel's reach, the plain (faster) kernel is used.
 4. **A narrow blending kernel** (R5): ``sigma = 0.4 PS_k`` instead of
    ``PS_k``: each output pixel blends the micro-images that see it near
    their centre, so a small patch-size error no longer smears the image.
@@ -58,6 +59,8 @@ MIN_CONFIDENCE = 0.1
 OUTLIER = 1.5
 #: a 3 x 3 neighbourhood spanning this many samples of patch size is a depth edge (R6)
 EDGE = 1.0
+#: a lens gain at least this high over the kernel's reach is treated as flat (R4)
+FLAT_GAIN = 0.98
 #: smallest micro-image (samples across) the NCC search can work in
 MIN_SAMPLES = 8
 
@@ -351,6 +354,13 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
             reliable = np.isfinite(q)
         ps = np.clip(ps, 1.0, None)
     gain = radial_gain(lf) if lens_aperture else None
+    if gain is not None:
+        # samples reach r <= 3 sigma = 3 spread PS from the patch centre: where
+        # the lens is flat (within 2 %) out to there, the plain kernel serves
+        table, step, _ = gain
+        reach = 3 * spread * float(ps.max()) + float(np.hypot(*pov)) + 1.0
+        if table[:int(reach / step) + 2].min() >= FLAT_GAIN:
+            gain = None
     lo, hi, on_edge = edge_patch_maps(ps) if edges else (ps, ps, np.zeros(ps.shape, bool))
 
     def blend(pm, which=None):
