@@ -1,7 +1,8 @@
 """Speed of the quality metrics (issue 8): one 1920x1080 image, and a 52-image 1080p set.
 
-Targets: NIQE, BRISQUE and AQI of a 1920 x 1080 image each under 1 s; the
-metrics of a 52-image study set (thesis Table 5.8 size, 1080p) under a minute.
+Targets: NIQE, BRISQUE and AQI of a 1920 x 1080 image each under 1 s, hiq
+under 0.5 s (issue 19); the metrics of a 52-image study set (thesis Table 5.8
+size, 1080p) under a minute.
 
 Run with pytest-benchmark::
 
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from holo2d.metrics import aqi, brisque, niqe
+from holo2d.metrics import aqi, brisque, hiq, niqe
 
 N_SET = 52
 SIZE = (1080, 1920)
@@ -52,14 +53,15 @@ def write_set(folder: Path, n: int = N_SET) -> list:
 def image():
     img = hd_image(0)
     niqe(img[:200, :200]), brisque(img[:200, :200]), aqi(img[:200, :200])  # compile/load
+    hiq(img[:200, :200])
     return img
 
 
 @pytest.mark.benchmark
-@pytest.mark.parametrize("metric", [niqe, brisque, aqi], ids=lambda f: f.__name__)
+@pytest.mark.parametrize("metric", [niqe, brisque, aqi, hiq], ids=lambda f: f.__name__)
 def test_metric_1080p(benchmark, image, metric):
     benchmark.pedantic(metric, args=(image,), rounds=5, iterations=1, warmup_rounds=1)
-    assert benchmark.stats["median"] < 1.0
+    assert benchmark.stats["median"] < (0.5 if metric is hiq else 1.0)
 
 
 @pytest.mark.benchmark
@@ -96,11 +98,11 @@ def main() -> None:
     from holo2d.cli import main as cli_main
 
     img = hd_image(0)
-    for f in (niqe, brisque, aqi):
+    for f in (niqe, brisque, aqi, hiq):
         f(img[:200, :200])
     print(f"machine: {_machine()}")
     print(f"load average before: {os.getloadavg()[0]:.2f}")
-    for f in (niqe, brisque, aqi):
+    for f in (niqe, brisque, aqi, hiq):
         times, cpu = [], []
         for _ in range(5):
             t, c = time.perf_counter(), time.process_time()

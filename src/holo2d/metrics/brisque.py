@@ -52,14 +52,14 @@ def brisque_features(gray: np.ndarray) -> np.ndarray:
     return np.array(feats, dtype=np.float64)
 
 
-def _svm_scale(features: np.ndarray) -> np.ndarray:
+def _svm_scale(features: np.ndarray, model=None) -> np.ndarray:
     """libsvm ``svm-scale -r allrange`` on features written with ``%f``, read back with ``%g``.
 
     ``brisquescore.m`` prints the features with ``fprintf('%f')`` (6 decimals)
     and ``svm-scale`` prints the scaled values with ``%g`` (6 significant
     digits); both roundings are reproduced, because the SVR sees those numbers.
     """
-    lower, upper, fmin, fmax = brisque_range()
+    lower, upper, fmin, fmax = brisque_range(model)
     out = np.empty_like(features)
     for i, v in enumerate(features):
         v = float(f"{v:f}")
@@ -73,14 +73,14 @@ def _svm_scale(features: np.ndarray) -> np.ndarray:
     return out
 
 
-def _svr_predict(x: np.ndarray) -> float:
+def _svr_predict(x: np.ndarray, model=None) -> float:
     """epsilon-SVR with RBF kernel: ``sum_i coef_i exp(-gamma |sv_i - x|^2) - rho`` (libsvm)."""
-    model = brisque_svr()
+    model = brisque_svr(model)
     d2 = np.sum((model["sv"] - x[None, :]) ** 2, axis=1)
     return float(model["coef"] @ np.exp(-model["gamma"] * d2) - model["rho"])
 
 
-def brisque(image) -> float:
+def brisque(image, model=None) -> float:
     """BRISQUE score of an image, with the original LIVE model.
 
     Lower is better: about 0-20 for pristine photographs, up to about 100 for
@@ -95,6 +95,12 @@ def brisque(image) -> float:
         uint8, uint16, or float in [0, 1]; at least 16 x 16 pixels.  RGB is
         converted as ``brisquescore.m`` does (``rgb2gray`` of the 8-bit
         image); any input is brought to 8-bit levels first (``im2uint8``).
+    model : str or path, optional
+        Another SVR: ``"synthetic"`` (the one shipped, fitted on holo2d's
+        synthetic extractions against ``100 (1 - SSIM)``,
+        ``data/brisque_synthetic.model``), or a libsvm epsilon-SVR model file
+        with an RBF kernel whose feature scaling is the ``svm-scale`` range
+        file ``<model>.range`` beside it.  Default: the published LIVE model.
 
     Returns
     -------
@@ -103,7 +109,8 @@ def brisque(image) -> float:
     Raises
     ------
     InputError
-        For an image smaller than 16 x 16, a constant image, or NaN values.
+        For an image smaller than 16 x 16, a constant image, NaN values, or
+        a model file that cannot be read.
 
     Notes
     -----
@@ -122,10 +129,12 @@ def brisque(image) -> float:
     """
     a = check_image(image)
     check_size(a, MIN_SIZE, MIN_SIZE, "BRISQUE", "a 7x7 window at half scale")
+    if model is not None:                      # a bad model file: refused before any work
+        brisque_svr(model), brisque_range(model)
     gray = matlab_gray_uint8(a).astype(np.float64)
     check_not_constant(gray, "BRISQUE")
     feats = brisque_features(gray)
     if not np.isfinite(feats).all():
         raise InputError("BRISQUE features are undefined for this image (almost no structure); "
                          "rate a larger or less uniform image")
-    return _svr_predict(_svm_scale(feats))
+    return _svr_predict(_svm_scale(feats, model), model)

@@ -21,6 +21,7 @@ METRICS = {
     "psnr": ("reference", "{:.2f}"),
     "ssim": ("reference", "{:.4f}"),
     "seam": ("camera", "{:.3f}"),
+    "hiq": (None, "{:.4f}"),
 }
 
 
@@ -44,7 +45,7 @@ def load_camera(path):
 
 
 def rate(image, names, reference=None, camera=None, source_shape=None, border=0,
-         extent=None) -> dict:
+         extent=None, niqe_model=None, brisque_model=None) -> dict:
     """The metrics ``names`` of one image, as a dict name -> value.
 
     The 8-bit levels and MATLAB gray image that NIQE, BRISQUE and AQI start
@@ -62,9 +63,9 @@ def rate(image, names, reference=None, camera=None, source_shape=None, border=0,
         gray = rgb2gray(levels) if levels.ndim == 3 else levels
     for name in names:
         if name == "niqe":
-            out[name] = m.niqe(gray)
+            out[name] = m.niqe(gray, model=niqe_model)
         elif name == "brisque":
-            out[name] = m.brisque(gray)
+            out[name] = m.brisque(gray, model=brisque_model)
         elif name == "aqi":
             out[name] = m.aqi(levels)
         elif name == "psnr":
@@ -73,19 +74,27 @@ def rate(image, names, reference=None, camera=None, source_shape=None, border=0,
             out[name] = m.ssim(image, reference, border=border)
         elif name == "seam":
             out[name] = m.seam_index(image, camera, source_shape, extent=extent)
+        elif name == "hiq":
+            out[name] = m.hiq(image)
     return out
 
 
 _WORKER = {}
 
 
-def _init_worker(names, reference, camera, source_shape, border, extent, quiet=None) -> None:
+_SETTINGS = ("names", "reference", "camera", "source_shape", "border", "extent", "niqe_model",
+             "brisque_model")
+
+
+def _init_worker(names, reference, camera, source_shape, border, extent, niqe_model=None,
+                 brisque_model=None, quiet=None) -> None:
     """Set what every image is rated with (in this process, or in a worker process)."""
     if quiet is not None:
         from holo2d.progress import set_quiet
         set_quiet(quiet)
     _WORKER.update(names=names, reference=reference, camera=camera,
-                   source_shape=source_shape, border=border, extent=extent)
+                   source_shape=source_shape, border=border, extent=extent,
+                   niqe_model=niqe_model, brisque_model=brisque_model)
 
 
 def _rate_file(path) -> dict:
@@ -95,8 +104,7 @@ def _rate_file(path) -> dict:
     w = _WORKER
     image = read_image(path)
     try:
-        values = rate(image, w["names"], w["reference"], w["camera"], w["source_shape"],
-                      w["border"], w["extent"])
+        values = rate(image, *(w[k] for k in _SETTINGS))
     except InputError as exc:
         raise InputError(f"cannot rate '{path}': {exc}") from None
     return {"file": str(path), **values}
@@ -112,8 +120,7 @@ def _rate_files(paths, jobs: int) -> list:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    init = tuple(_WORKER[k] for k in ("names", "reference", "camera", "source_shape",
-                                       "border", "extent")) + (True,)
+    init = tuple(_WORKER[k] for k in _SETTINGS) + (True,)
     with ProcessPoolExecutor(max_workers=min(jobs, len(paths)),
                              mp_context=multiprocessing.get_context("spawn"),
                              initializer=_init_worker, initargs=init) as pool:
@@ -145,8 +152,42 @@ def _format(rows, names, fmt) -> str:
     return "\n".join(lines) + "\n"
 
 
+def train_niqe_files(folder, out) -> int:
+    """``--train-niqe DIR -o model.npz``: fit NIQE's pristine model on the images of DIR."""
+    from pathlib import Path
+
+    from holo2d.io import atomic_write, read_image
+    from holo2d.metrics.niqe import train_niqe
+
+    root = Path(folder)
+    if not root.is_dir():
+        raise InputError(f"--train-niqe '{folder}' is not a folder; give a folder of pristine "
+                         "images")
+    suffixes = {".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp"}
+    files = sorted(p for p in root.rglob("*") if p.suffix.lower() in suffixes and p.is_file())
+    if not files:
+        raise InputError(f"no image (png, tif, jpg, bmp) in '{folder}'; give a folder of "
+                         "pristine images")
+
+    def images():
+        for p in files:
+            try:
+                yield read_image(p)
+            except InputError as exc:
+                raise InputError(f"cannot read '{p}': {exc}") from None
+    try:
+        mu, cov = train_niqe(images())
+    except InputError as exc:
+        raise InputError(f"--train-niqe: {exc}") from None
+    buf = io.BytesIO()
+    import numpy as np
+    np.savez(buf, mu_pris_param=mu, cov_pris_param=cov)
+    atomic_write(out, buf.getvalue())
+    return len(files)
+
+
 @click.command("metrics")
-@click.argument("images", nargs=-1, required=True, metavar="IMG...")
+@click.argument("images", nargs=-1, required=False, metavar="IMG...")
 @click.option("-r", "--reference", metavar="GT",
               help="Ground-truth image: adds PSNR and SSIM.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON list (SPEC §8 keys).")
@@ -165,13 +206,22 @@ def _format(rows, names, fmt) -> str:
 @click.option("-m", "--metric", "chosen", multiple=True, type=click.Choice(list(METRICS)),
               help="Only these metrics (repeatable). Default: niqe, brisque, aqi, plus "
                    "psnr/ssim with --reference and seam with --camera.")
+@click.option("--niqe-model", metavar="MODEL.npz",
+              help="NIQE with another pristine model: 'synthetic' (fitted on synthetic "
+                   "ground truths, shipped) or a file written by --train-niqe.")
+@click.option("--brisque-model", metavar="MODEL",
+              help="BRISQUE with another SVR: 'synthetic' (fitted on synthetic extractions, "
+                   "shipped) or a libsvm model file with MODEL.range beside it.")
+@click.option("--train-niqe", "train_dir", metavar="DIR",
+              help="Fit NIQE's pristine model on the images in DIR; write it to -o.")
+@click.option("-o", "--output", metavar="MODEL.npz", help="Where --train-niqe writes the model.")
 @common_options
 def metrics_command(images, reference, as_json, as_csv, normalise, camera, source_shape,
-                    border, jobs, chosen):
+                    border, jobs, chosen, niqe_model, brisque_model, train_dir, output):
     """Rate 2D images with NIQE, BRISQUE and AQI (and PSNR/SSIM, seam index).
 
     \b
-    NIQE and BRISQUE: lower is better; AQI, PSNR, SSIM: higher is better;
+    NIQE and BRISQUE: lower is better; AQI, PSNR, SSIM, hiq: higher is better;
     seam: 1 = no patch seams.
     \b
     Examples:
@@ -179,10 +229,25 @@ def metrics_command(images, reference, as_json, as_csv, normalise, camera, sourc
       holo2d metrics out.png --reference scene/gt.png --json
       holo2d metrics out.png --camera scene/camera.toml --source-shape 1080x1920
       holo2d metrics study/*.png --normalise --csv -j 0 > scores.csv
+      holo2d metrics out/*.png -m hiq -m niqe --niqe-model synthetic
+      holo2d metrics --train-niqe pristine/ -o model.npz
     """
     from holo2d.io import read_image
     from holo2d.metrics import normalise_minmax
 
+    if train_dir is not None:
+        if images:
+            raise InputError("--train-niqe fits a model and rates nothing; drop the images "
+                             "or --train-niqe")
+        if output is None:
+            raise InputError("--train-niqe needs -o MODEL.npz, where to write the model")
+        n = train_niqe_files(train_dir, output)
+        sys.stderr.write(f"NIQE model fitted on {n} images written to {output}\n")
+        return
+    if output is not None:
+        raise InputError("-o goes with --train-niqe; metrics are printed to stdout")
+    if not images:
+        raise InputError("give the images to rate (IMG...), or --train-niqe DIR -o MODEL.npz")
     if as_json and as_csv:
         raise InputError("give --json or --csv, not both")
     if camera is None and source_shape is not None:
@@ -210,7 +275,13 @@ def metrics_command(images, reference, as_json, as_csv, normalise, camera, sourc
         from holo2d.metrics.seam import complete_extent
         # holo2d extract renders the cells of the complete micro-images
         extent = complete_extent(cam, shape)
-    _init_worker(names, ref, cam, shape, border, extent)
+    from holo2d.metrics._model import brisque_range, brisque_svr, niqe_pristine
+    if niqe_model is not None:
+        niqe_pristine(niqe_model)              # a bad model file: one error, before any image
+    if brisque_model is not None:
+        brisque_svr(brisque_model)
+        brisque_range(brisque_model)
+    _init_worker(names, ref, cam, shape, border, extent, niqe_model, brisque_model)
     rows = _rate_files(list(images), jobs)
     if normalise:
         for name in names:

@@ -10,9 +10,11 @@ from holo2d.metrics._matlab import imresize
 from holo2d.metrics._model import niqe_pristine
 from holo2d.metrics._nss import aggd_fit, block_moments, mscn
 
-__all__ = ["niqe", "niqe_features"]
+__all__ = ["niqe", "niqe_features", "niqe_features_sharpness", "train_niqe", "SHARPNESS"]
 
 BLOCK = 96
+#: ``sh_th`` of ``estimatemodelparam.m``: training keeps the blocks sharper than this x the sharpest
+SHARPNESS = 0.75
 #: neighbour shifts of ``computefeature.m`` (circular, within a block)
 _SHIFTS = ((0, 1), (1, 0), (1, 1), (1, -1))
 
@@ -70,6 +72,76 @@ def niqe_features(gray: np.ndarray) -> np.ndarray:
     return np.hstack(out)
 
 
+def niqe_features_sharpness(gray: np.ndarray):
+    """NIQE block features and each block's sharpness (``estimatemodelparam.m``).
+
+    The features are those of :func:`niqe_features`; the sharpness of a block
+    is the mean of the local deviation ``sigma`` of the MSCN normalisation
+    over it, at full resolution (``computemean`` of the release).
+
+    Returns
+    -------
+    features : (n_blocks, 36) float64 array
+    sharpness : (n_blocks,) float64 array
+    """
+    h, w = gray.shape
+    bh, bw = h // BLOCK, w // BLOCK
+    im = np.ascontiguousarray(gray[: bh * BLOCK, : bw * BLOCK], dtype=np.float64)
+    _, sigma = mscn(im, mode="nearest")
+    # blkproc order: column-major over the blocks, as _block_features
+    sharp = sigma.reshape(bh, BLOCK, bw, BLOCK).mean(axis=(1, 3)).T.ravel()
+    return niqe_features(gray), sharp
+
+
+def train_niqe(images, sharpness: float = SHARPNESS):
+    """Fit NIQE's pristine multivariate Gaussian on images the user calls pristine.
+
+    The published training procedure (``estimatemodelparam.m`` of the LIVE
+    release, Mittal, Soundararajan & Bovik 2013, Sec. III-IV): every image is
+    brought to 8-bit gray as :func:`niqe` does, cut into 96 x 96 blocks, and
+    the blocks whose sharpness (:func:`niqe_features_sharpness`) exceeds
+    ``sharpness`` times the image's sharpest block are kept; the model is the
+    ``nanmean`` and ``nancov`` of their 36 features.
+
+    Parameters
+    ----------
+    images : iterable of arrays
+        Gray or RGB, uint8/uint16 or float [0, 1], each at least 96 x 96 px.
+    sharpness : float
+        ``sh_th`` of the release (0.75).
+
+    Returns
+    -------
+    mu : (36,) float64 array
+    cov : (36, 36) float64 array
+
+    Raises
+    ------
+    InputError
+        No image, an image smaller than one block, or fewer than two usable
+        blocks in all.
+    """
+    feats = []
+    count = 0
+    for image in images:
+        count += 1
+        a = check_image(image, f"training image {count}")
+        check_size(a, BLOCK, BLOCK, "NIQE training", "one 96x96 block")
+        gray = matlab_gray_uint8(a).astype(np.float64)
+        f, sh = niqe_features_sharpness(gray)
+        if sh.max() <= 0:
+            continue
+        feats.append(f[sh > sharpness * sh.max()])
+    if count == 0:
+        raise InputError("no training image given; NIQE needs pristine images to fit")
+    x = np.vstack(feats) if feats else np.empty((0, 36))
+    x = x[~np.isnan(x).any(axis=1)]
+    if x.shape[0] < 2:
+        raise InputError(f"only {x.shape[0]} usable 96x96 block(s) in the training images; "
+                         "NIQE training needs at least 2 (give more or larger textured images)")
+    return x.mean(axis=0), _nancov(x)
+
+
 def _nancov(x: np.ndarray) -> np.ndarray:
     """MATLAB ``nancov``: rows with any NaN dropped, N - 1 normalisation (N for one row)."""
     x = x[~np.isnan(x).any(axis=1)]
@@ -78,7 +150,7 @@ def _nancov(x: np.ndarray) -> np.ndarray:
     return d.T @ d / (n - 1 if n > 1 else 1)
 
 
-def niqe(image) -> float:
+def niqe(image, model=None) -> float:
     """NIQE score of an image: its distance from the pristine natural-image model.
 
     Lower is better; pristine natural photographs score about 2-5, strong
@@ -95,6 +167,13 @@ def niqe(image) -> float:
         brought to 8-bit levels first (``im2uint8``), as the reference reads
         8-bit files.
 
+    model : str or path, optional
+        Another pristine model: ``"synthetic"`` (the one shipped, fitted on
+        ground-truth all-in-focus images of holo2d's synthetic scenes,
+        ``data/niqe_synthetic.npz``), or an ``.npz`` written by
+        ``holo2d metrics --train-niqe`` (keys ``mu_pris_param``,
+        ``cov_pris_param``).  Default: the published LIVE model.
+
     Returns
     -------
     score : float
@@ -103,7 +182,8 @@ def niqe(image) -> float:
     ------
     InputError
         For an image smaller than one 96 x 96 block, a constant image, NaN
-        values, or an image with no textured block.
+        values, an image with no textured block, or a model file that cannot
+        be read.
 
     Notes
     -----
@@ -134,7 +214,7 @@ def niqe(image) -> float:
     if not valid.any():
         raise InputError("no 96x96 block of the image has texture (all are flat); "
                          "NIQE cannot rate it, check the image")
-    mu_pris, cov_pris = niqe_pristine()
+    mu_pris, cov_pris = niqe_pristine(model)
     mu_dist = np.nanmean(feats, axis=0)
     cov_dist = _nancov(feats)
     m = (cov_pris + cov_dist) / 2.0
