@@ -213,3 +213,18 @@ def test_extract_with_a_pitch_alone_detects_offset_and_rotation(circular, circul
     assert cam.pitch_x == 32.0 and e["offset"] <= 0.3 and e["rotation"] <= 0.05, e
     assert cam.aperture_radius == pytest.approx(15.2, abs=0.3)
     assert "camera given: grid, pitch_x; detected: offset_x, offset_y, rotation, inverted" in caplog.text
+
+
+def test_centres_off_the_discs_are_moved_onto_them(circular):
+    """A centre half a boundary period off along one direction (the boundary rings of the
+    discs are symmetric there too) shows no dark gap; the discs' own centre does."""
+    from holo2d.calibrate.pipeline import _on_the_discs
+    s, _ = circular
+    A = _lattice(s.camera.pitch_x, s.camera.pitch_y, s.camera.rotation, "hex")
+    d = A @ np.array([1 / 3, -1 / 6])                          # a quarter pitch along the rows
+    off = s.camera.replace(offset_x=s.camera.offset_x + d[0], offset_y=s.camera.offset_y + d[1])
+    assert aperture_model(s.raw, off)[0] is None
+    moved, (radius, _, info) = _on_the_discs(s.raw, off)
+    assert info["moved_onto_the_discs"] and errors(moved, s.camera)["offset"] <= 0.3
+    assert radius == pytest.approx(15.2, abs=0.3)
+    assert _on_the_discs(s.raw, off, moveable=False)[0] is off

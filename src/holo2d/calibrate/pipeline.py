@@ -15,7 +15,7 @@ from holo2d.calibrate.candidates import _candidate, _central, _dominant_lattice,
 from holo2d.calibrate.confidence import _ambiguity, _coarser_rival, _confidence, _family_factor, _rivals
 from holo2d.calibrate.inversion import _neighbour_shift
 from holo2d.calibrate.aperture import aperture_model
-from holo2d.calibrate.lattice import _camera_params, _canonical, _grid_angle, _lattice, _recip
+from holo2d.calibrate.lattice import _camera_params, _canonical, _directions, _grid_angle, _lattice, _recip
 from holo2d.calibrate.offset import _centre, _offset
 from holo2d.calibrate.refine import _refined
 from holo2d.calibrate.spectra import _block_gray, _log
@@ -405,17 +405,43 @@ def _ambiguous_message(pitch: float, grid: str, rival, bp: int) -> str:
             f"or {alt['option']}")
 
 
+def _disc_brightness(gray: np.ndarray, cam: Camera, centre, cells: int = 300) -> float:
+    """How much brighter ``gray`` is within half the inscribed radius of the lattice points
+    through ``centre`` than on the ring of 0.85-1 times it (the dark gap where the discs are
+    centred there)."""
+    k = cam.replace(offset_x=float(centre[0]), offset_y=float(centre[1]), crop=(0, 0, 0, 0))
+    try:
+        c = k.centres(gray.shape[:2]).reshape(-1, 2)
+    except InputError:
+        return -np.inf
+    c = c[::max(1, len(c) // cells)]
+    A = _lattice(cam.pitch_x, cam.pitch_y, cam.rotation, cam.grid)
+    inscribed = 0.5 * min(float(np.linalg.norm(v)) for v in _directions(A, cam.grid))
+    m = int(math.ceil(inscribed))
+    dv, du = np.mgrid[-m:m + 1, -m:m + 1] + 0.5
+    r = np.hypot(du, dv)
+
+    def mean(sel):
+        xs = np.clip(np.floor(c[:, 0, None] + du[sel][None, :]).astype(int), 0, gray.shape[1] - 1)
+        ys = np.clip(np.floor(c[:, 1, None] + dv[sel][None, :]).astype(int), 0, gray.shape[0] - 1)
+        return float(gray[ys, xs].mean())
+    return mean(r <= 0.5 * inscribed) - mean((r >= 0.85 * inscribed) & (r <= inscribed))
+
+
 def _on_the_discs(src: np.ndarray, cam: Camera, moveable: bool = True):
     """The camera's centres on the lit discs, and its aperture model (:func:`aperture_model`).
 
     The boundary lines fix the lattice up to a shift by half their period
     along a direction (a quarter of the pitch on hexagonal grids) or onto a
-    hexagon vertex; where the image has dark gaps, a mean micro-image
-    centred off its disc shows no gap.  Where the offset found shows none,
-    the centre of the bright discs (the phases of the intensity at the
-    reciprocal basis vectors, :func:`holo2d.calibrate.offset._centre`, on a
-    central window) is tried, and taken where it shows one (``moveable``).
-    Returns ``(camera, (radius, profile, info))``.
+    hexagon vertex: the points at sixths of the lattice vectors from the
+    offset found.  Where the image has dark gaps, a mean micro-image centred
+    off its disc shows no gap.  Where the offset found shows none, those
+    points and the centre of the bright discs (the phases of the intensity
+    at the reciprocal basis, :func:`holo2d.calibrate.offset._centre`) on a
+    central window are tried: the point of the highest contrast of disc and
+    gap around it (:func:`_disc_brightness`: highest where the discs are
+    centred), then the intensity's centre; the first whose mean micro-image
+    shows a dark gap is taken (``moveable``).  Returns ``(camera, (radius, profile, info))``.
     """
     found = aperture_model(src, cam)
     if found[0] is not None or not moveable:
@@ -425,24 +451,22 @@ def _on_the_discs(src: np.ndarray, cam: Camera, moveable: bool = True):
     f = min(1.0, math.sqrt(min(2000 * abs(float(np.linalg.det(A))), 4e6) / (h * w)))
     ch, cw = max(MIN_SIDE, int(h * f)), max(MIN_SIDE, int(w * f))
     y0, x0 = (h - ch) // 2, (w - cw) // 2
-    c = _centre(_block_gray(src[y0:y0 + ch, x0:x0 + cw], 1), _recip(A), 0.0) + np.array([x0, y0], float)
-    # snapped to the symmetry point of the boundaries nearest it (a sixth of the lattice vectors
-    # holds every one of them), which the boundaries fix more precisely than the phases do
-    base = np.array([cam.offset_x, cam.offset_y])
-    snaps = [base + A @ np.array([i / 6, j / 6]) for i in range(6) for j in range(6)]
-
-    def gap(x):
-        n = np.round(np.linalg.solve(A, x - c))
-        return min(float(np.linalg.norm(x - c - A @ (n + (a, b)))) for a in (-1, 0, 1) for b in (-1, 0, 1))
-    near = min(snaps, key=gap)
-    if gap(near) < 0.25:
-        c = near
-    moved = cam.replace(offset_x=float(c[0]), offset_y=float(c[1]))
-    k0, l0, _, _ = moved.complete_range((h, w))
-    ox, oy = moved.centre(k0, l0)
-    moved = moved.replace(offset_x=ox, offset_y=oy)
-    got = aperture_model(src, moved)
-    if got[0] is None:
+    gray = _block_gray(src[y0:y0 + ch, x0:x0 + cw], 1)
+    origin = np.array([x0, y0], float)
+    base = np.array([cam.offset_x, cam.offset_y]) - origin
+    cands = [base + A @ np.array([i / 6, j / 6]) for i in range(6) for j in range(6) if i or j]
+    score = {i: _disc_brightness(gray, cam, c) for i, c in enumerate(cands)}
+    # the best symmetry point of the boundaries (precise where one of them is right), else the
+    # intensity's centre (where the offset found was no symmetry point of them at all)
+    for c in (cands[max(score, key=score.get)], _centre(gray, _recip(A), 0.0)):
+        moved = cam.replace(offset_x=float(c[0] + origin[0]), offset_y=float(c[1] + origin[1]))
+        k0, l0, _, _ = moved.complete_range((h, w))
+        ox, oy = moved.centre(k0, l0)
+        moved = moved.replace(offset_x=ox, offset_y=oy)
+        got = aperture_model(src, moved)
+        if got[0] is not None:
+            break
+    else:
         return cam, found
     got[2]["moved_onto_the_discs"] = True
     return moved, got
