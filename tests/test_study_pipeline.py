@@ -19,7 +19,12 @@ from holo2d.study.pipeline import (FocusPlane, discover, extraction_plan, focus_
                                    run_study, vsbe_drift)
 
 SCENES = ("plane", "three_planes", "slanted", "smooth", "periodic", "random")
-METHODS = ("dapbe", "ave", "vsbe", "sspe", "sspbe")
+from holo2d.methods import DEFAULT
+from holo2d.study.pipeline import DEFAULT_METHODS
+
+THESIS_METHODS = ("dapbe", "ave", "vsbe", "sspe", "sspbe")
+#: the thesis's methods, with holo2d's default method beside DAPBe where it is another one
+METHODS = DEFAULT_METHODS
 HEIGHT = 192
 
 
@@ -68,7 +73,7 @@ def test_focus_planes_leave_out_small_elements_and_bad_values():
 def test_extraction_plan_per_method():
     planes = [FocusPlane(6.1, 0.6, 6.1, 6.1), FocusPlane(6.4, 0.2, 6.4, 6.4),
               FocusPlane(12.5, 0.2, 12.5, 12.5)]
-    plan = extraction_plan(METHODS, planes, vsbe_views=5)
+    plan = extraction_plan(THESIS_METHODS, planes, vsbe_views=5)
     tags = [t for _, _, _, t in plan]
     assert tags == ["dapbe", "ave", "vsbe-d1", "vsbe-d0", "sspe-M6", "sspe-M12",
                     "sspbe-M6.1", "sspbe-M6.4", "sspbe-M12.5"]
@@ -88,7 +93,7 @@ def test_study_writes_images_caches_and_report(study):
     for scene in SCENES:
         mine = [r for r in recs if r["scene"] == scene]
         count = {m: sum(r["method"] == m for r in mine) for m in METHODS}
-        assert count["dapbe"] == 1 and count["ave"] == 1
+        assert count["dapbe"] == 1 and count["ave"] == 1 and count[DEFAULT] == 1
         for m in ("vsbe", "sspe", "sspbe"):
             assert 1 <= count[m] <= 2
         assert (out / "cache" / f"{scene}.json").is_file()
@@ -97,7 +102,8 @@ def test_study_writes_images_caches_and_report(study):
         img = read_image(out / r["file"])
         assert img.shape[:2] == (HEIGHT, 240)             # aspect 360/288 of the raw
         assert (out / r["file"]).read_bytes()[24] == 8    # PNG bit depth: 8
-        assert np.isfinite([r[k] for k in ("niqe", "brisque", "aqi", "psnr", "ssim")]).all()
+        assert np.isfinite([r[k] for k in ("niqe", "brisque", "aqi", "hiq", "psnr",
+                                           "ssim")]).all()
     for name in ("report.html", "scores.csv", "normalised.csv", "table_6_5.csv",
                  "correlations.csv", "ranking.csv", "study.json", "extractions.csv",
                  "plots/scores_per_method.png", "plots/scatter_ssim.png"):
@@ -110,18 +116,31 @@ def test_study_writes_images_caches_and_report(study):
     assert all(row["focus_source"] == "synthetic ground truth" for row in ext.values())
 
 
+def test_default_methods_keep_dapbe_and_add_the_default_beside_it():
+    assert METHODS[0] == "dapbe" and set(THESIS_METHODS) <= set(METHODS)
+    if DEFAULT not in THESIS_METHODS:
+        assert METHODS == ("dapbe", DEFAULT) + THESIS_METHODS[1:]
+    else:
+        assert METHODS == THESIS_METHODS
+
+
 def test_dapbe_ranks_first_against_ground_truth(study):
     out, result = study
     ranking = {row["method"]: row for row in _csv(out / "ranking.csv")}
     assert set(ranking) == set(METHODS)
     table = ", ".join(f"{m}: PSNR {float(r['psnr_mean']):.2f} dB, SSIM {float(r['ssim_mean']):.3f}"
                       for m, r in ranking.items())
-    assert ranking["dapbe"]["rank_psnr"] == "1", table
-    assert ranking["dapbe"]["rank_ssim"] == "1", table
+    # first of the thesis's methods (the default all-in-focus method may come before it)
+    thesis = sorted(THESIS_METHODS, key=lambda m: int(ranking[m]["rank_ssim"]))
+    assert thesis[0] == "dapbe", table
+    thesis = sorted(THESIS_METHODS, key=lambda m: int(ranking[m]["rank_psnr"]))
+    assert thesis[0] == "dapbe", table
+    first = min(ranking, key=lambda m: int(ranking[m]["rank_ssim"]))
+    assert first in ("dapbe", DEFAULT), table
     # the HTML shows the same ranking
     html = (out / "report.html").read_text(encoding="utf-8")
-    ranked = html[html.index("Methods ranked against ground truth"):]
-    assert re.search(r'<td class="l">(\w+)</td>', ranked).group(1) == "dapbe"
+    ranked = html[html.index('id="ranking"'):]
+    assert re.search(r'<td class="l">(\w+)</td>', ranked).group(1) == first
 
 
 def test_nr_metrics_correlated_with_ssim_per_method(study):
@@ -129,7 +148,7 @@ def test_nr_metrics_correlated_with_ssim_per_method(study):
     corr = json.loads((out / "study.json").read_text(encoding="utf-8"))["correlations"]
     recs = result["records"]
     for ref in ("ssim", "psnr"):
-        for metric in ("niqe", "brisque", "aqi"):
+        for metric in ("niqe", "brisque", "aqi", "hiq"):
             for group in METHODS + ("overall",):
                 cell = [c for c in corr if (c["reference"], c["metric"], c["method"])
                         == (ref, metric, group)]
@@ -157,7 +176,8 @@ def test_report_numbers_equal_direct_metric_calls(study):
         if scene not in gts:
             gts[scene] = read_image(out / "images" / f"{scene}-gt.png")
         direct = {"niqe": metrics.niqe(image), "brisque": metrics.brisque(image),
-                  "aqi": metrics.aqi(image), "psnr": metrics.psnr(image, gts[scene]),
+                  "aqi": metrics.aqi(image), "hiq": metrics.hiq(image),
+                  "psnr": metrics.psnr(image, gts[scene]),
                   "ssim": metrics.ssim(image, gts[scene])}
         for key, value in direct.items():
             # equal up to the last digit or so: a numba kernel (AQI) loaded from numba's
@@ -181,7 +201,7 @@ def test_rerun_skips_done_images_and_resumes(study, tmp_path):
     assert again["computed"] == [] and again["skipped"] == list(SCENES)
     assert {p.name: p.stat().st_mtime_ns for p in (out / "cache").iterdir()} == caches
     assert {p.name: p.stat().st_mtime_ns for p in (out / "images").iterdir()} == images
-    key = ("image", "method", "niqe", "brisque", "aqi", "psnr", "ssim")
+    key = ("image", "method", "niqe", "brisque", "aqi", "hiq", "psnr", "ssim")
     assert [[r[k] for k in key] for r in again["records"]] == \
         [[r[k] for k in key] for r in first["records"]]
 

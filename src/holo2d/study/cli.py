@@ -73,7 +73,7 @@ def study_command(dataset, out_dir, thesis_tables, votes, scale, no_screening, s
       holo2d study scenes/ -o report/ --votes votes.csv
     """
     if thesis_tables:
-        _print_thesis_tables(orientation, n_boot, seed, as_json)
+        _print_thesis_tables(orientation, n_boot, seed, as_json, out_dir)
         return
     if dataset is not None:
         if out_dir is None:
@@ -124,16 +124,14 @@ def run_pipeline(dataset, out_dir, **options):
 
 # --------------------------------------------------------------------------- --thesis-tables
 
-def _print_thesis_tables(orientation, n_boot, seed, as_json):
+def _thesis_tables(orientation, n_boot, seed):
+    """Table 6.10 recomputed: the JSON payload, the notes, and the rows as text cells."""
     from holo2d.study.thesis import recompute_table_6_10
 
     plain = recompute_table_6_10(orientation=orientation, n_boot=n_boot, seed=seed)
     best = recompute_table_6_10(orientation=orientation, ties="row-order",
                                 include_omitted=True, source="raw", n_boot=0)
-    if as_json:
-        click.echo(json.dumps(_clean({"orientation": orientation, "from_tables_6_6_to_6_9": plain,
-                                      "reproduction": best}), indent=1))
-        return
+    payload = {"orientation": orientation, "from_tables_6_6_to_6_9": plain, "reproduction": best}
     sign = ("thesis: MOS against AQI as printed and against NIQE and BRISQUE in their own "
             "direction (lower = better; 1 - the inverted columns of Tables 6.6-6.9), which "
             "is what gives the printed signs. A positive NIQE/BRISQUE value means the metric "
@@ -141,7 +139,7 @@ def _print_thesis_tables(orientation, n_boot, seed, as_json):
             if orientation == "thesis" else
             "quality: every metric with higher = better (the columns of Tables 6.6-6.9 as "
             "printed); NIQE and BRISQUE cells have the opposite sign of the print.")
-    lines = [
+    notes = [
         "Table 6.10 recomputed from the thesis's Tables 6.6-6.9 (Pearson = Eq. 32; "
         "Spearman = Eq. 32 on ranks)",
         f"Sign convention: {sign}",
@@ -154,23 +152,72 @@ def _print_thesis_tables(orientation, n_boot, seed, as_json):
         + ("" if orientation == "thesis" else
            " (NIQE/BRISQUE: from minus the printed value, the print's quality-oriented sign)")
         + ".  See docs/study.md.",
-        "",
-        f"{'method':8} {'metric':8} {'Spearman':>8} {'A':>7} {'B':>7}   "
-        f"{'Pearson':>8} {'A':>7} {'B':>7} {'p (A)':>7} {'95% CI of A (Pearson)':>22}",
     ]
+    header = ["method", "metric", "Spearman", "A", "B", "Pearson", "A", "B", "p (A)",
+              "95% CI of A (Pearson)"]
+    rows = []
     for a, b in zip(plain, best):
         ps, pp = a["printed_spearman"], a["printed_pearson"]
         flip = -1 if orientation == "quality" and a["metric"] != "aqi" else 1
         cs, cp = (None, None) if ps is None else (flip * ps, flip * pp)
-        lines.append(
-            f"{a['method']:8} {a['metric'].upper():8} {_cell(ps):>8} "
-            f"{_cell(a['spearman'], cs):>7} {_cell(b['spearman'], cs):>7}   {_cell(pp):>8} "
-            f"{_cell(a['pearson'], cp):>7} {_cell(b['pearson'], cp):>7} "
-            f"{_cell(a['pearson_p'], digits=3):>7} "
-            f"{'[' + _cell(a['pearson_ci_low']) + ', ' + _cell(a['pearson_ci_high']) + ']':>22}")
-    lines.append("")
-    lines.append("overall = all rows pooled (not in the thesis).  95% CI: paired bootstrap, "
-                 f"{n_boot} resamples, seed {seed}.")
+        rows.append([a["method"], a["metric"].upper(), _cell(ps), _cell(a["spearman"], cs),
+                     _cell(b["spearman"], cs), _cell(pp), _cell(a["pearson"], cp),
+                     _cell(b["pearson"], cp), _cell(a["pearson_p"], digits=3),
+                     "[" + _cell(a["pearson_ci_low"]) + ", " + _cell(a["pearson_ci_high"]) + "]"])
+    footer = ("overall = all rows pooled (not in the thesis).  95% CI: paired bootstrap, "
+              f"{n_boot} resamples, seed {seed}.")
+    return payload, notes, header, rows, footer
+
+
+def _thesis_html(notes, header, rows, footer) -> str:
+    """Table 6.10 recomputed, as one self-contained HTML page."""
+    from html import escape
+
+    head = "".join(f"<th>{escape(h)}</th>" for h in header)
+    body = "\n".join("<tr>" + "".join(f'<td{" class=l" if i < 2 else ""}>{escape(c)}</td>'
+                                      for i, c in enumerate(r)) + "</tr>" for r in rows)
+    paras = "\n".join(f"<p>{escape(n)}</p>" for n in notes[1:])
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>Table 6.10 recomputed</title>
+<style>body{{font-family:sans-serif;max-width:72em;margin:2em auto;padding:0 1em}}
+table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:.2em .5em;text-align:right;
+white-space:nowrap}}td.l{{text-align:left}}</style></head><body>
+<h1>{escape(notes[0])}</h1>
+{paras}
+<table><thead><tr>{head}</tr></thead><tbody>
+{body}
+</tbody></table>
+<p>{escape(footer)}</p>
+</body></html>
+"""
+
+
+def _print_thesis_tables(orientation, n_boot, seed, as_json, out_dir=None):
+    payload, notes, header, rows, footer = _thesis_tables(orientation, n_boot, seed)
+    if out_dir is not None:
+        from holo2d.io import atomic_write
+
+        out = Path(out_dir)
+        if out.exists() and not out.is_dir():
+            raise InputError(f"report folder {out} is a file; give a folder path")
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write(out / "table_6_10.json",
+                     (json.dumps(_clean(payload), indent=1) + "\n").encode("utf-8"))
+        atomic_write(out / "table_6_10.html",
+                     _thesis_html(notes, header, rows, footer).encode("utf-8"))
+        click.echo(f"Table 6.10 written to {out / 'table_6_10.html'} and "
+                   f"{out / 'table_6_10.json'}")
+        return
+    if as_json:
+        click.echo(json.dumps(_clean(payload), indent=1))
+        return
+    widths = [8, 8, 8, 7, 7, 8, 7, 7, 7, 22]
+    lines = notes + ["", " ".join(h.ljust(w) if i < 2 else h.rjust(w)
+                                  for i, (h, w) in enumerate(zip(header, widths)))]
+    for r in rows:
+        lines.append(" ".join(c.ljust(w) if i < 2 else c.rjust(w)
+                              for i, (c, w) in enumerate(zip(r, widths))))
+    lines += ["", footer]
     click.echo("\n".join(lines))
 
 
@@ -266,10 +313,12 @@ def _votes_text(summary, correlations, n_boot, seed):
                 "Below average"]
         lines += ["", "ACR categories per method (Table 6.4 form; MOS rounded to the nearest "
                       "category, halves up)",
-                  f"{'method':10} {'n':>3} " + " ".join(f"{k[:9]:>9}" for k in keys)]
+                  f"{'method':10} {'n':>3} " + " ".join(f"{k:>{max(len(k), 5)}}"
+                                                         for k in keys)]
         for m, s in summary["shares"].items():
             lines.append(f"{m[:10]:10} {s['n']:>3} "
-                         + " ".join(f"{round(100 * s[k]):>8}%" for k in keys))
+                         + " ".join(f"{round(100 * s[k]):>{max(len(k), 5) - 1}}%"
+                                    for k in keys))
     if correlations:
         lines += ["", "Correlation with MOS (quality orientation: NIQE and BRISQUE negated, "
                       "so positive = agrees with viewers; Spearman ties averaged; 95% CI "

@@ -16,8 +16,8 @@ dataset it
    §5.1.2: one height, the holoscopic image's aspect, crop or pad, central
    PoV, no lossy compression) and writes it as an 8-bit PNG into
    ``out_dir/images/``;
-5. scores the written file with :mod:`holo2d.metrics`: NIQE, BRISQUE and AQI
-   always, PSNR and SSIM against the ground truth where there is one (the
+5. scores the written file with :mod:`holo2d.metrics`: NIQE, BRISQUE, AQI and
+   holo2d's extraction-quality index ``hiq`` always, PSNR and SSIM against the ground truth where there is one (the
    ground truth is written beside the outputs, as a 16-bit PNG at the same
    size, and the scores are computed on the files as written, so anyone can
    recompute every number from the report folder);
@@ -67,8 +67,21 @@ log = logging.getLogger("holo2d.study")
 __all__ = ["run_study", "focus_planes", "vsbe_drift", "extraction_plan", "discover",
            "FocusPlane", "StudyImage", "DEFAULT_METHODS", "MAX_HEIGHT", "MIN_HEIGHT"]
 
-#: every method of the thesis's test (§5.1.2), DAPBe first
-DEFAULT_METHODS = ("dapbe", "ave", "vsbe", "sspe", "sspbe")
+def _default_methods():
+    """The thesis's methods (§5.1.2), DAPBe first; holo2d's default method beside DAPBe.
+
+    DAPBe stays (it is the thesis's method); where :data:`holo2d.methods.DEFAULT`
+    names another method, that one is rendered right after it.
+    """
+    from holo2d.methods import DEFAULT
+
+    thesis = ("dapbe", "ave", "vsbe", "sspe", "sspbe")
+    return thesis if DEFAULT in thesis else (thesis[0], DEFAULT) + thesis[1:]
+
+
+#: every method of the thesis's test (§5.1.2), DAPBe first, then holo2d's default method
+#: (:data:`holo2d.methods.DEFAULT`) where it is another one
+DEFAULT_METHODS = _default_methods()
 #: the thesis's common output height (§5.1.2, SPEC §6)
 MAX_HEIGHT = 1080
 #: the smallest automatic height: two 96-row NIQE blocks (NIQE needs one)
@@ -78,7 +91,7 @@ RAW_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp")
 #: file names that are never raws (ground truth and maps that ``holo2d synth`` writes)
 NOT_RAW = ("gt", "patch_map")
 #: bump when the cache content or the scoring changes: old caches are then redone
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 
 
 # --------------------------------------------------------------------------- focus planes
@@ -527,7 +540,7 @@ def _scores(image, reference):
     from holo2d import metrics
 
     out, notes = {}, []
-    for key in ("niqe", "brisque", "aqi"):
+    for key in ("niqe", "brisque", "aqi", "hiq"):
         try:
             out[key] = float(getattr(metrics, key)(image))
         except InputError as exc:
@@ -674,7 +687,9 @@ def run_study(dataset, out_dir, *, methods=DEFAULT_METHODS, planes=5, height=Non
         ``cache/`` (scores per image), the files of
         :func:`holo2d.study.report.write_report`, ``extractions.csv``.
     methods : sequence of str
-        Methods to run (default DAPBe, AVe, VSBe, SSPe, SSPBe).  A method that
+        Methods to run (default DAPBe, AVe, VSBe, SSPe, SSPBe, and
+        :data:`holo2d.methods.DEFAULT` right after DAPBe where it is another
+        method: DAPBe stays, it is the thesis's method).  A method that
         is not registered in this installation is left out with a warning.
     planes : int
         At most this many focus planes per image, 1-5 (:func:`focus_planes`).

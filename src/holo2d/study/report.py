@@ -7,7 +7,8 @@ with no I/O,
 * the normalised tables of Tables 6.6-6.9 (per method; min-max over the whole
   set, thesis §5.2, 1 = best for every metric, MOS / 4),
 * the correlation table of Table 6.10: Pearson and Spearman of every NR
-  metric (NIQE, BRISQUE, AQI) against each reference score (MOS where the
+  metric (NIQE, BRISQUE, AQI, and holo2d's ``hiq`` where the records have
+  it) against each reference score (MOS where the
   records have one; SSIM and PSNR against ground truth for synthetic sets),
   per method and overall, with p-values and bootstrap 95 % intervals,
 * a ranking of the methods by PSNR and SSIM where ground truth exists,
@@ -16,7 +17,7 @@ and :func:`write_report` writes them as CSV and JSON, PNG plots and one
 self-contained HTML page (plots embedded as base64).
 
 Record format: a dict with ``image`` (id), ``method``, ``niqe``, ``brisque``,
-``aqi`` and optionally ``scene`` (default: ``image``), ``param`` (patch size,
+``aqi`` and optionally ``hiq``, ``scene`` (default: ``image``), ``param`` (patch size,
 focus plane, ...; ``None`` for all-in-focus methods), ``file``, ``psnr``,
 ``ssim``, ``mos`` (0-4 ACR scale).  A missing or ``None`` score is ``NaN``
 and left out of the statistics that need it.
@@ -44,18 +45,20 @@ from holo2d.errors import InputError
 from holo2d.io import atomic_write
 from holo2d.study.stats import QUALITY_SIGN, correlation, minmax_normalise
 
-NR_METRICS = ("niqe", "brisque", "aqi")
+NR_METRICS = ("niqe", "brisque", "aqi", "hiq")
+#: correlations on fewer pairs are reported as "n too small" instead of a number
+MIN_N = 4
 FR_METRICS = ("psnr", "ssim")
 #: reference scores, in order of preference
 REFERENCES = ("mos", "ssim", "psnr")
 SCORE_KEYS = NR_METRICS + FR_METRICS + ("mos",)
 RECORD_KEYS = ("image", "scene", "method", "param", "file") + SCORE_KEYS
-METRIC_NAMES = {"niqe": "NIQE", "brisque": "BRISQUE", "aqi": "AQI", "psnr": "PSNR",
+METRIC_NAMES = {"niqe": "NIQE", "brisque": "BRISQUE", "aqi": "AQI", "hiq": "hiq", "psnr": "PSNR",
                 "ssim": "SSIM", "mos": "MOS"}
 
 CONVENTIONS = {
     "orientation": "Correlations use quality-oriented scores: NIQE and BRISQUE are negated "
-                   "(lower is better), AQI, PSNR, SSIM and MOS are used as they are, so a "
+                   "(lower is better), AQI, hiq, PSNR, SSIM and MOS are used as they are, so a "
                    "positive correlation means the metric agrees with the reference. The "
                    "thesis's Table 6.10 prints NIQE and BRISQUE with the opposite sign.",
     "normalisation": "Normalised tables (thesis Tables 6.6-6.9): min-max over the whole set "
@@ -127,9 +130,13 @@ def normalise_records(records):
 
 
 def label(record):
-    """The Table 6.5 label of a record: ``"scene - method(param)"``."""
-    param = record.get("param")
-    return f"{record['scene']} - {record['method']}" + ("" if param is None else f"({param})")
+    """The name of a record in every table and plot: its image id.
+
+    The study names each output once (``three_planes-vsbe-d0``, the stem of
+    its file); the same name is used in the tables, the CSV and JSON files and
+    the thumbnails, so that a row can be found everywhere.
+    """
+    return record["image"]
 
 
 def _column(records, key):
@@ -381,8 +388,35 @@ def write_report(records, out_dir, n_boot=2000, seed=0, confidence=0.95,
 
 # --------------------------------------------------------------------------- plots
 
-def _plots(study):
-    """PNG bytes of the plots: scores per method, metric vs. reference scatter."""
+#: metrics whose values span orders of magnitude between scenes: log axes
+LOG_METRICS = ("aqi",)
+#: panels per row of the plots
+PANELS_PER_ROW = 3
+
+
+def _log_ok(values):
+    v = np.asarray(values, np.float64)
+    v = v[np.isfinite(v)]
+    return v.size > 0 and bool((v > 0).all())
+
+
+def _grid(fig, n):
+    """``n`` axes in rows of at most :data:`PANELS_PER_ROW` (the extra cells hidden)."""
+    cols = min(n, PANELS_PER_ROW)
+    rows = -(-n // cols)
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    return axes[:n]
+
+
+def _figures(study):
+    """The report's matplotlib figures, by name (:func:`_plots` draws them as PNG).
+
+    Panels come in rows of at most three, so that a page shows them at a
+    readable size; AQI (whose values differ by orders of magnitude between
+    scenes) is drawn on a log axis; titles are two short lines.
+    """
     import matplotlib
     matplotlib.use("Agg", force=True)
     from matplotlib.figure import Figure
@@ -391,8 +425,11 @@ def _plots(study):
     colours = {m: f"C{i % 10}" for i, m in enumerate(methods)}
     out = {}
 
-    fig = Figure(figsize=(3.2 * len(metrics), 3.6), layout="constrained")
-    axes = fig.subplots(1, len(metrics), squeeze=False)[0]
+    cols = min(len(metrics), PANELS_PER_ROW)
+    rows = -(-len(metrics) // cols)
+    width = max(0.45 * len(methods) + 1.2, 3.4)
+    fig = Figure(figsize=(width * cols, 3.6 * rows), layout="constrained")
+    axes = _grid(fig, len(metrics))
     rng = np.random.default_rng(0)
     for ax, key in zip(axes, metrics):
         data = [_column([r for r in recs if r["method"] == m], key) for m in methods]
@@ -402,32 +439,47 @@ def _plots(study):
             ax.scatter(i + 1 + rng.uniform(-0.15, 0.15, d.size), d, s=12, color=colours[m],
                        zorder=3)
         ax.set_xticks(range(1, len(methods) + 1), methods, rotation=30, ha="right")
+        if key in LOG_METRICS and _log_ok(np.concatenate(data) if data else []):
+            ax.set_yscale("log")
         better = "higher" if QUALITY_SIGN[key] > 0 else "lower"
-        ax.set_title(f"{METRIC_NAMES[key]} ({better} is better)", fontsize=9)
-    out["scores_per_method"] = _png(fig)
+        ax.set_title(f"{METRIC_NAMES[key]}\n({better} is better)", fontsize=9)
+    out["scores_per_method"] = fig
 
     nr = [m for m in NR_METRICS if m in metrics]
     for ref in study["references"]:
-        fig = Figure(figsize=(3.4 * len(nr), 3.4), layout="constrained")
-        axes = fig.subplots(1, len(nr), squeeze=False)[0]
+        cols = min(len(nr), PANELS_PER_ROW)
+        rows = -(-len(nr) // cols)
+        fig = Figure(figsize=(3.6 * cols, 3.6 * rows), layout="constrained")
+        axes = _grid(fig, len(nr))
         for ax, key in zip(axes, nr):
             for m in methods:
                 mine = [r for r in recs if r["method"] == m]
                 ax.scatter(_column(mine, key), _column(mine, ref), s=14, color=colours[m],
                            label=m)
+            ax.margins(0.08)
+            if key in LOG_METRICS and _log_ok(_column(recs, key)):
+                ax.set_xscale("log")
             c = next(c for c in study["correlations"]
                      if c["reference"] == ref and c["metric"] == key and c["method"] == "overall")
             if QUALITY_SIGN[key] < 0:       # better to the right, as the correlation's sign
                 ax.invert_xaxis()
-                ax.set_xlabel(f"{METRIC_NAMES[key]} (reversed axis: better to the right)")
+                ax.set_xlabel(f"{METRIC_NAMES[key]} (reversed: better to the right)",
+                              fontsize=8)
             else:
-                ax.set_xlabel(METRIC_NAMES[key])
-            ax.set_ylabel(METRIC_NAMES[ref])
-            ax.set_title(f"overall r = {_fmt(c['pearson'])}, rho = {_fmt(c['spearman'])} "
-                         "(quality-oriented)", fontsize=9)
+                ax.set_xlabel(METRIC_NAMES[key], fontsize=8)
+            ax.set_ylabel(METRIC_NAMES[ref], fontsize=8)
+            stats = ("n too small for a correlation" if c.get("n", 0) < MIN_N else
+                     f"r = {_fmt(c['pearson'])}, rho = {_fmt(c['spearman'])}")
+            ax.set_title(f"{METRIC_NAMES[key]}: overall {stats}\n(quality-oriented)",
+                         fontsize=9)
         axes[-1].legend(fontsize=7, loc="best")
-        out[f"scatter_{ref}"] = _png(fig)
+        out[f"scatter_{ref}"] = fig
     return out
+
+
+def _plots(study):
+    """PNG bytes of the plots: scores per method, metric vs. reference scatter."""
+    return {name: _png(fig) for name, fig in _figures(study).items()}
 
 
 def _png(fig):
@@ -439,6 +491,12 @@ def _png(fig):
 # --------------------------------------------------------------------------- HTML
 
 def _fmt(value, digits=2):
+    """A number for a table column: ``digits`` decimals, never scientific notation.
+
+    Values that ``digits`` decimals would show with fewer than two
+    significant digits keep two (0.0035 in a 3-decimal column), so that a
+    column never mixes notations.
+    """
     if value is None:
         return ""
     if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
@@ -449,8 +507,8 @@ def _fmt(value, digits=2):
         return str(value)
     if not math.isfinite(v):
         return "–"
-    if v != 0 and abs(v) < 10 ** -digits:
-        return f"{v:.1e}"
+    if v != 0 and abs(v) < 10 ** (1 - digits):
+        return f"{v:.{1 - int(math.floor(math.log10(abs(v))))}f}"
     return f"{v:.{digits}f}"
 
 
@@ -462,9 +520,11 @@ def _html(study, images, title, votes_summary, extractions=None):
     env = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined,
                              trim_blocks=True, lstrip_blocks=True)
     env.filters["fmt"] = _fmt
+    thumbs = [r for r in study["records"] if r.get("file")]
     return env.from_string(text).render(study=study, images=images, title=title,
                                         names=METRIC_NAMES, votes=votes_summary,
-                                        sign=QUALITY_SIGN, extractions=extractions or [])
+                                        sign=QUALITY_SIGN, extractions=extractions or [],
+                                        min_n=MIN_N, thumbs=thumbs)
 
 
 # --------------------------------------------------------------------------- reading scores

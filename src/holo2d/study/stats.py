@@ -36,7 +36,7 @@ log = logging.getLogger("holo2d.study")
 ACR_LABELS = ("Bad", "Poor", "Fair", "Good", "Excellent")
 
 #: +1 where a higher score is better, -1 where a lower score is better
-QUALITY_SIGN = {"mos": 1, "aqi": 1, "psnr": 1, "ssim": 1, "niqe": -1, "brisque": -1}
+QUALITY_SIGN = {"mos": 1, "aqi": 1, "hiq": 1, "psnr": 1, "ssim": 1, "niqe": -1, "brisque": -1}
 
 #: vote scales understood by :func:`to_acr_scale`
 VOTE_SCALES = ("1-5", "0-4")
