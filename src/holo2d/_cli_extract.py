@@ -405,6 +405,8 @@ def _extract_sequence(raw, out, method, optics, opts, pov_xy, patches, options, 
         raise InputError("--patch-map works on single images; extract one frame to see its map")
     views = api.view_povs(stereo, grid_views, view_step, pov_xy)
     from holo2d.io import tagged_path
+    from holo2d.sequence import check_output_place
+    check_output_place(out, frame_source(raw))      # before anything is replaced (-y)
     dests = [tagged_path(out, tag) for tag, _ in views] if is_video(out) else [out]
     existing = [d for d in dests if d.exists() and not (d.is_dir() and not any(d.iterdir()))]
     if existing and not overwrite:

@@ -144,6 +144,27 @@ def work_folder(out) -> Path:
     return out.with_name(out.name + ".partial")
 
 
+def check_output_place(out, source: FrameSource) -> None:
+    """Refuse an output that is not a place for a sequence's frames: one line, no work done.
+
+    An image file (it gives many frames), the input itself, or a folder
+    that holds input frames.  Checked before anything existing is
+    replaced, so that ``--overwrite`` never touches an input.
+    """
+    from holo2d.io import WRITE_SUFFIXES
+
+    out = Path(out)
+    if not is_video(out) and out.suffix.lower() in WRITE_SUFFIXES:
+        raise InputError(f"cannot write a video or sequence to '{out}': it gives many frames; "
+                         "give a folder, or a video file (.mp4, .mkv, ...)")
+    check_output_path(out, [source.source], suffixes=None)
+    if source.paths is not None:
+        for folder in {p.parent.resolve() for p in source.paths}:
+            if folder == out.resolve() or folder in out.resolve().parents:
+                raise InputError(f"cannot write into '{out}': it is in the folder of the input "
+                                 "frames; choose an output outside it")
+
+
 def _check_output(out: Path, source: FrameSource, to_video: bool) -> None:
     from holo2d.io import WRITE_SUFFIXES
 
