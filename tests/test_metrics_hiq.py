@@ -175,3 +175,20 @@ def test_tree_and_svr_fits_recover_known_models():
     d2 = np.sum((svr["sv"][None] - xs[:, None]) ** 2, axis=2)
     pred = np.exp(-svr["gamma"] * d2) @ svr["coef"] - svr["rho"]
     assert np.abs(pred - ys).max() < 0.5         # the epsilon tube, plus the solver's tolerance
+
+
+def test_cli_hiq_key_in_json_and_csv(cli, tmp_path, capsys, photo):
+    from holo2d.io import read_image, write_image
+    paths = []
+    for i, img in enumerate((photo, gaussian_filter(photo, (2, 2, 0)))):
+        p = tmp_path / f"img{i}.png"
+        write_image(p, img.astype(np.float32))
+        paths.append(str(p))
+    capsys.readouterr()
+    assert cli(["metrics", *paths, "-m", "hiq", "--json", "-j", "2"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [set(r) for r in rows] == [{"file", "hiq"}] * 2
+    assert rows[0]["hiq"] == hiq(read_image(paths[0])) and rows[0]["hiq"] > rows[1]["hiq"]
+    assert cli(["metrics", paths[0], "-m", "hiq", "-m", "niqe", "--csv"]) == 0
+    header, row = capsys.readouterr().out.splitlines()
+    assert header == "file,hiq,niqe" and float(row.split(",")[1]) == rows[0]["hiq"]
