@@ -33,6 +33,7 @@ def _records(per_method=4, seed=0):
 def _texts_inside(fig):
     """Drawn text (titles, labels, tick labels, legends) that leaves the figure's canvas."""
     FigureCanvasAgg(fig)
+    fig.set_dpi(40)                    # extents scale with the figure: a cheaper drawing
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
     box = fig.bbox
