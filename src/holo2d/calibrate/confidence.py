@@ -101,6 +101,16 @@ def _rivals(lines, ell_w, A: np.ndarray, grid: str) -> dict:
     if k > 1:
         feats = [F[:F.shape[0] // k * k, :F.shape[1] // k * k].reshape(F.shape[0] // k, k, F.shape[1] // k, k)
                  .mean(axis=(1, 3)) for F in feats]
+    # a rival whose harmonics are all those of a coarser lattice holding A's is explained by
+    # that superstructure (the lens types of a multi-focus array): it decides nothing
+    holding = [r[2] for r in rivals if r[5] and r[1]]
+    for n, r in enumerate(rivals):
+        if r[4] and not r[5]:
+            for H in holding:
+                m3 = H.T @ _recip(r[2])
+                if np.abs(m3 - np.round(m3)).max() < 1e-6:
+                    rivals[n] = r[:4] + (False, False)
+                    break
     s = _supports(feats, [_recip(A * (1.0 / k))] + [_recip(r[2] * (1.0 / k)) for r in rivals])
     out = {"support": s[0], "rivals": [(f, turn, R, si, ar, dec, holds)
                                        for (f, turn, R, ar, dec, holds), si in zip(rivals, s[1:])]}
@@ -111,12 +121,13 @@ def _family_factor(family: dict) -> float:
     """Confidence factor of the lens lattice against its rivals (:func:`_rivals`).
 
     The smaller of: the margin of its support over the best deciding
-    rival's (``log(margin) / log(_RIVAL_MARGIN)``, 1 from that margin on),
+    rival's, but a turned coarser one holding it (judged by the dark gaps,
+    :func:`holo2d.calibrate.pipeline._gaps_on`: a multi-focus array's lens types form one) (``log(margin) / log(_RIVAL_MARGIN)``, 1 from that margin on),
     and its own support (``(s - 3) / 9``: a lattice twice too coarse shows
     none of its odd harmonics, about 1).
     """
     s = family["support"]
-    best = max([r[3] for r in family["rivals"] if r[5]], default=0.0)
+    best = max([r[3] for r in family["rivals"] if r[5] and not (r[6] and r[1])], default=0.0)
     margin = s / max(best, 1.0)
     c_margin = math.log(max(margin, 1e-9)) / math.log(_RIVAL_MARGIN)
     return float(np.clip(min(c_margin, (s - 3.0) / 9.0), 0.05, 1.0))

@@ -215,15 +215,18 @@ def _related(A: np.ndarray, grid: str):
     degrees, where the lattice's shells lie) or ``1 / 2``, ``2``,
     ``sqrt(2)``, ``1 / sqrt(2)`` (square grids, the last two turned by 45
     degrees), and ``sqrt(3) / 2`` / ``2 / sqrt(3)`` of the same turn.  The
-    factor multiplies the pitch.
+    factor multiplies the pitch.  The sub- and super-lattices are built
+    exactly (integer matrices on ``A``'s basis, so that an anisotropic or
+    sheared ``A`` keeps them nested), the others as regular lattices.
     """
-    if grid == "hex":
-        r3 = math.sqrt(3)
-        table = ((r3 / 2, 30.0), (2 / r3, 30.0), (r3 / 2, 0.0), (2 / r3, 0.0), (0.5, 0.0), (2.0, 0.0),
-                 (r3, 30.0), (1 / r3, 30.0))
-    else:
-        r2 = math.sqrt(2)
-        table = ((0.5, 0.0), (2.0, 0.0), (r2, 45.0), (1 / r2, 45.0),
-                 (math.sqrt(3) / 2, 0.0), (2 / math.sqrt(3), 0.0))
-    px, py, rot = _camera_params(_canonical(A, grid), grid)
-    return [(f, turn, _canonical(_lattice(px * f, py * f, rot + turn, grid), grid)) for f, turn in table]
+    A = _canonical(A, grid)
+    px, py, rot = _camera_params(A, grid)
+    N = _SUBLATTICES[grid][0][1].astype(float)
+    r3, r2 = math.sqrt(3), math.sqrt(2)
+    nested = [(0.5, 0.0, A / 2), (2.0, 0.0, 2 * A),
+              ((r3, 30.0) if grid == "hex" else (r2, 45.0)) + (A @ N,),
+              ((1 / r3, 30.0) if grid == "hex" else (1 / r2, 45.0)) + (A @ np.linalg.inv(N),)]
+    scaled = ((r3 / 2, 30.0), (2 / r3, 30.0), (r3 / 2, 0.0), (2 / r3, 0.0)) if grid == "hex" else \
+        ((r3 / 2, 0.0), (2 / r3, 0.0))
+    out = [(f, turn, _lattice(px * f, py * f, rot + turn, grid)) for f, turn in scaled]
+    return [(f, turn, _canonical(R, grid)) for f, turn, R in out + nested]

@@ -10,7 +10,7 @@ import numpy as np
 
 from holo2d.camera import Camera
 from holo2d.errors import InputError
-from holo2d.calibrate._params import MIN_SIDE, _ALT_ROTATION, _PEAK_MIN
+from holo2d.calibrate._params import _GAP_DARK, MIN_SIDE, _ALT_ROTATION, _PEAK_MIN, _RIVAL_CLOSE
 from holo2d.calibrate.candidates import _candidate, _central, _dominant_lattice, _ranked
 from holo2d.calibrate.confidence import _ambiguity, _coarser_rival, _confidence, _family_factor, _rivals
 from holo2d.calibrate.inversion import _neighbour_shift
@@ -245,7 +245,7 @@ def calibrate(image, white=None, given=None) -> Calibration:
     if "pitch_x" in prior:
         diag["lens_scale"] = dict(diag["lens_scale"], evidence="given pitch")
     t2 = time.perf_counter()
-    t_f, switched = 0.0, None
+    t_f, switched, before = 0.0, None, None
     while True:
         A2, B2, lines, ell_w, rinfo, bp, sp, (X0, Y0) = refined
         px_s, py_s, rot = _camera_params(A2, grid)
@@ -259,22 +259,41 @@ def calibrate(image, white=None, given=None) -> Calibration:
         t_r = time.perf_counter()
         family = _rivals(lines, ell_w, _recip(B2), grid)
         t_f += time.perf_counter() - t_r
-        up = _coarser_rival(family) if "pitch_x" not in prior and switched is None else None
+        if isinstance(before, tuple):
+            # refined, the coarser lattice must show about what it promised; else the finer
+            # one stays (a content coincidence)
+            if family["support"] >= _RIVAL_CLOSE * before[2]:
+                break
+            refined, cand, switched, before = before[0], before[3], None, "reverted"
+            continue
+        up = _coarser_rival(family) if "pitch_x" not in prior and before is None else None
+        # a turned one only where its cells show dark gaps (where a lens ends): a superstructure
+        # of the lenses (the three lens types of a multi-focus array, a sqrt(3) lattice turned
+        # by 30 degrees) holds the grid too; twice the lattice (odd harmonics) has none
+        if up is not None and up[1] and not _gaps_on(src, sp, up[2], grid, bp, (X0, Y0)):
+            up = None
         if up is None:
             break
         # a coarser lattice holding this one shows the harmonics this one lacks: it is the
         # lens grid (this one its second shell, or half of it); refined once more
-        switched = [round(up[0], 4), up[1], round(_camera_params(up[2], grid)[0] * bp, 3)]
         key = "A1" if white is None else "As"
-        cand = dict(cand, **{key: _canonical(up[2] * bp / cand["b"], grid)})
+        moved = dict(cand, **{key: _canonical(up[2] * bp / cand["b"], grid)})
         t_r = time.perf_counter()
         try:
-            refined = _refined(src, cand, white is None)
+            again = _refined(src, moved, white is None)
+        except InputError:
+            again = None
         finally:
             t_refine += time.perf_counter() - t_r
+        if again is None:
+            before = "reverted"
+            break
+        switched = [round(up[0], 4), up[1], round(_camera_params(up[2], grid)[0] * bp, 3)]
+        before = (refined, family, up[3], cand)
+        refined, cand = again, moved
     t_r = time.perf_counter()
     diag["family"] = {"support": round(family["support"], 2), "factor": round(_family_factor(family), 3),
-                      "switched_to": switched,
+                      "switched_to": switched, "reverted": before == "reverted",
                       "rivals": [[round(f, 4), turn, round(_camera_params(R, grid)[0] * bp, 3), round(s, 2),
                                   round(ar, 3), dec, holds] for f, turn, R, s, ar, dec, holds in family["rivals"]]}
     rival = _ambiguity(family) if "pitch_x" not in prior else None
@@ -405,7 +424,7 @@ def _ambiguous_message(pitch: float, grid: str, rival, bp: int) -> str:
             f"or {alt['option']}")
 
 
-def _disc_brightness(gray: np.ndarray, cam: Camera, centre, cells: int = 300) -> float:
+def _disc_brightness(gray: np.ndarray, cam: Camera, centre, cells: int = 60) -> float:
     """How much brighter ``gray`` is within half the inscribed radius of the lattice points
     through ``centre`` than on the ring of 0.85-1 times it (the dark gap where the discs are
     centred there)."""
@@ -418,7 +437,8 @@ def _disc_brightness(gray: np.ndarray, cam: Camera, centre, cells: int = 300) ->
     A = _lattice(cam.pitch_x, cam.pitch_y, cam.rotation, cam.grid)
     inscribed = 0.5 * min(float(np.linalg.norm(v)) for v in _directions(A, cam.grid))
     m = int(math.ceil(inscribed))
-    dv, du = np.mgrid[-m:m + 1, -m:m + 1] + 0.5
+    step = max(1, int(inscribed / 8))          # about 16 x 16 samples of each cell
+    dv, du = np.mgrid[-m:m + 1:step, -m:m + 1:step] + 0.5
     r = np.hypot(du, dv)
 
     def mean(sel):
@@ -452,6 +472,11 @@ def _on_the_discs(src: np.ndarray, cam: Camera, moveable: bool = True):
     ch, cw = max(MIN_SIDE, int(h * f)), max(MIN_SIDE, int(w * f))
     y0, x0 = (h - ch) // 2, (w - cw) // 2
     gray = _block_gray(src[y0:y0 + ch, x0:x0 + cw], 1)
+    # dark gaps cover a tenth of the image or more (discs of 0.95 of half the pitch: 18 % of
+    # a hexagonal cell); without so many dark pixels there is nothing to move onto
+    lo, hi = np.percentile(gray[::4, ::4], [10, 75])
+    if lo > _GAP_DARK * hi:
+        return cam, found
     origin = np.array([x0, y0], float)
     base = np.array([cam.offset_x, cam.offset_y]) - origin
     cands = [base + A @ np.array([i / 6, j / 6]) for i in range(6) for j in range(6) if i or j]
@@ -470,3 +495,18 @@ def _on_the_discs(src: np.ndarray, cam: Camera, moveable: bool = True):
         return cam, found
     got[2]["moved_onto_the_discs"] = True
     return moved, got
+
+
+def _gaps_on(src: np.ndarray, sp: np.ndarray, R: np.ndarray, grid: str, bp: int, origin) -> bool:
+    """Whether the cells of lattice ``R`` (block px of ``sp``, the refinement's window at
+    ``origin`` px) show dark gaps (:func:`aperture_model`), centred by the intensity's phases."""
+    px, py, rot = _camera_params(R, grid)
+    c = _centre(sp, _recip(R), 0.0) * bp + np.asarray(origin, float)
+    try:
+        cam = Camera(pitch_x=px * bp, pitch_y=py * bp, rotation=rot, grid=grid,
+                     offset_x=float(c[0]), offset_y=float(c[1]))
+        k0, l0, _, _ = cam.complete_range(src.shape[:2])
+        ox, oy = cam.centre(k0, l0)
+        return aperture_model(src, cam.replace(offset_x=ox, offset_y=oy))[0] is not None
+    except InputError:
+        return False
