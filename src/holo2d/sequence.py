@@ -165,18 +165,8 @@ def check_output_place(out, source: FrameSource) -> None:
                                  "frames; choose an output outside it")
 
 
-def _check_output(out: Path, source: FrameSource, to_video: bool) -> None:
-    from holo2d.io import WRITE_SUFFIXES
-
-    if not to_video and out.suffix.lower() in WRITE_SUFFIXES:
-        raise InputError(f"cannot write a video or sequence to '{out}': it gives many frames; "
-                         "give a folder, or a video file (.mp4, .mkv, ...)")
-    check_output_path(out, [source.source], suffixes=None)
-    if source.paths is not None:
-        for folder in {p.parent.resolve() for p in source.paths}:
-            if folder == out.resolve() or folder in out.resolve().parents:
-                raise InputError(f"cannot write into '{out}': it is in the folder of the input "
-                                 "frames; choose an output outside it")
+def _check_output(out: Path, source: FrameSource) -> None:
+    check_output_place(out, source)
     if out.exists() and not (out.is_dir() and not any(out.iterdir())):
         refuse_existing(out)
 
@@ -264,7 +254,7 @@ def extract_sequence(source, output, camera: Camera | None = None, method: str =
     to_video = is_video(out)
     if to_video and bits != 8:
         raise InputError("a video file holds 8 bits per channel; write frames to a folder for 16 bits")
-    _check_output(out, src, to_video)
+    _check_output(out, src)
     tags = [tag for tag, _ in views]
     for dest in (tagged_path(out, tag) for tag in tags) if to_video else ():
         if dest.exists():
