@@ -74,7 +74,7 @@ def serial(raws, ds: Path, out: Path, settings) -> float:
 
 def _warm(path):
     from holo2d.batch import BatchJob, run_task  # noqa: F401 -- imports and numba's cache
-    import holo2d._cli_extract  # noqa: F401
+    import holo2d.cli  # noqa: F401
     return os.getpid()
 
 

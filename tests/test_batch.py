@@ -278,7 +278,7 @@ def cluster_boot(tmp_path_factory):
         workers[name] = subprocess.Popen(
             [sys.executable, "-m", "dask", "worker", "--scheduler-file", sched_file, "--name", name,
              "--nthreads", "1", "--no-nanny", "--no-dashboard", "--host", "127.0.0.1",
-             "--preload", "holo2d.batch", "--preload", "holo2d._cli_extract"],
+             "--preload", "holo2d.batch", "--preload", "holo2d.cli"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         procs.append(workers[name])
     try:

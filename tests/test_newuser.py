@@ -297,7 +297,7 @@ def test_anaglyph_zero_parallax_on_a_synthetic_scene(cli, tmp_path, caplog):
 
 
 def test_zero_parallax_shift_exact():
-    from holo2d.synth.scenes import sample_image
+    from holo2d.synth.catalogue import sample_image
     t = sample_image("astronaut").mean(-1)[:200]
     for d in (17, -9, 0):
         left, right = t[:, 40:340], t[:, 40 + d:340 + d]

@@ -50,7 +50,7 @@ from pathlib import Path
 import click
 
 from holo2d import __version__
-from holo2d._cli_common import common_options
+from holo2d.cli import common_options
 from holo2d.errors import InputError
 from holo2d.io import READ_SUFFIXES, WRITE_SUFFIXES, atomic_write, tagged_path
 from holo2d.methods import DEFAULT
@@ -77,7 +77,7 @@ NOT_PASSED = ("raw", "out", "patch_map", "save_camera", "overwrite", "verbose", 
 # ----------------------------------------------------------------------------- settings
 def extract_parameters() -> list:
     """The click options of ``holo2d extract`` that ``holo2d batch`` passes on to it."""
-    from holo2d._cli_extract import extract
+    from holo2d.cli import extract
     return [p for p in extract.params if p.name not in NOT_PASSED]
 
 
@@ -420,7 +420,7 @@ def _extract(job: BatchJob, s: Settings) -> tuple[list, object]:
     """
     import tempfile
 
-    from holo2d._cli_extract import extract
+    from holo2d.cli import extract
     from holo2d.camera import Camera
 
     kwargs = s.options()

@@ -249,9 +249,6 @@ def quantise(image: np.ndarray, bits: int) -> np.ndarray:
     return scaled.astype(np.uint8 if bits == 8 else np.uint16)
 
 
-_quantise = quantise   # the old private name, still imported by holo2d.video
-
-
 def encode_image(image, suffix: str, bits: int = 8) -> bytes:
     """Encode an image (float [0, 1] or uint8/uint16) as PNG, TIFF or BMP bytes."""
     suffix = suffix.lower()

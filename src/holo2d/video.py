@@ -14,7 +14,8 @@ from typing import Iterable, Iterator, NamedTuple
 import numpy as np
 
 from holo2d.errors import InputError
-from holo2d.io import _quantise, atomic_path, check_output_path
+from holo2d.io import atomic_path, check_output_path
+from holo2d.io import quantise as _quantise
 
 #: video file suffix -> FFmpeg container
 _CONTAINERS = {".mp4": "mp4", ".mov": "mov", ".m4v": "mp4", ".mkv": "matroska", ".avi": "avi",

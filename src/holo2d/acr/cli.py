@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from holo2d._cli_common import common_options
+from holo2d.cli import common_options
 from holo2d.errors import InputError
 
 __all__ = ["acr_group"]

@@ -8,7 +8,7 @@ import math
 
 import click
 
-from holo2d._cli_common import common_options
+from holo2d.cli import common_options
 from holo2d.errors import InputError
 from holo2d.calibrate.pipeline import calibrate
 

@@ -10,7 +10,7 @@ import sys
 
 import click
 
-from holo2d._cli_common import common_options
+from holo2d.cli import common_options
 from holo2d.errors import InputError
 
 #: metric name -> (needs, format for the text table)

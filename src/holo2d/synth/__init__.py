@@ -20,8 +20,8 @@ The command line is ``holo2d synth SCENE -o DIR`` (:func:`synth_command`).
 from holo2d.synth.render import (BAYER_PATTERN, area_average, depth_edge_mask, extent,
                                  ground_truth, patch_size_map, preprocessed_shape, render_raw)
 from holo2d.synth.plenoptic1 import Plenoptic1, plenoptic1_raw
-from holo2d.synth.scene import Layer, Scene
-from holo2d.synth.scenes import SCENES, SceneBuilder, build_scene, scene_names
+from holo2d.synth.layers import Layer, Scene
+from holo2d.synth.catalogue import SCENES, SceneBuilder, build_scene, scene_names
 from holo2d.synth.synthetic import (DEFAULT_MICRO_IMAGES, DEFAULT_PITCH, Synthetic,
                                     default_shape, synthesize)
 
@@ -34,6 +34,6 @@ __all__ = ["Layer", "Scene", "SCENES", "SceneBuilder", "build_scene", "scene_nam
 
 def __getattr__(name):  # the click command, loaded on first use
     if name == "synth_command":
-        from holo2d.synth._cli import synth_command
+        from holo2d.synth.cli import synth_command
         return synth_command
     raise AttributeError(f"module 'holo2d.synth' has no attribute {name!r}")

@@ -65,7 +65,7 @@ def plenoptic1_raw(scene: np.ndarray | None = None, *, pitch: int = 15, micro_im
         raise InputError(f"a plenoptic 1.0 raw needs pitch >= 3 and at least 2x2 micro-images, "
                          f"got pitch {pitch}, {k}x{l_}")
     if scene is None:
-        from holo2d.synth.scenes import sample_image
+        from holo2d.synth.catalogue import sample_image
         scene = sample_image("astronaut").mean(-1)
     scene = np.asarray(scene, np.float32)
     gt = resize(scene, (l_, k) + scene.shape[2:], order=1, anti_aliasing=True,

@@ -39,10 +39,11 @@ from scipy import ndimage, sparse
 from holo2d.camera import Camera
 from holo2d.errors import InputError
 from holo2d.synth import _kernels
-from holo2d.synth.scene import Layer, Scene, pack
+from holo2d.synth.layers import Layer, Scene, pack
 
 __all__ = ["render_raw", "ground_truth", "patch_size_map", "depth_edge_mask",
-           "preprocessed_shape", "extent", "area_average", "BAYER_PATTERN"]
+           "preprocessed_shape", "extent", "area_average", "area_matrix",
+           "BAYER_PATTERN"]
 
 #: the colour filter array of :func:`render_raw` (``bayer=True``), from pixel (0, 0)
 BAYER_PATTERN = "RGGB"
@@ -326,7 +327,7 @@ def _out_size(ext, out_height) -> tuple[int, int]:
     return oh, max(1, int(round(oh * (x1 - x0) / (y1 - y0))))
 
 
-def _area_matrix(n_out: int, lo: float, hi: float, p0: int, n_in: int):
+def area_matrix(n_out: int, lo: float, hi: float, p0: int, n_in: int):
     """Sparse ``(n_out, n_in)`` box-integration weights: output j covers
     ``[lo + j s, lo + (j + 1) s)``, input pixel i covers ``[p0 + i, p0 + i + 1)``."""
     step = (hi - lo) / n_out
@@ -358,8 +359,8 @@ def area_average(image: np.ndarray, origin, ext, out_shape) -> np.ndarray:
     img = np.asarray(image, np.float32)
     h, w = img.shape[:2]
     oh, ow = out_shape
-    ay = _area_matrix(oh, ext[1], ext[3], origin[1], h)
-    ax = _area_matrix(ow, ext[0], ext[2], origin[0], w)
+    ay = area_matrix(oh, ext[1], ext[3], origin[1], h)
+    ax = area_matrix(ow, ext[0], ext[2], origin[0], w)
     rest = img.shape[2:]
     t = ay @ img.reshape(h, -1)                             # (oh, w * C)
     t = t.reshape((oh, w) + rest).swapaxes(0, 1).reshape(w, -1)

@@ -10,8 +10,8 @@ from holo2d.camera import Camera
 from holo2d.errors import InputError
 from holo2d.synth.render import (BAYER_PATTERN, depth_edge_mask, extent, ground_truth,
                                  patch_size_map, preprocessed_shape, render_raw)
-from holo2d.synth.scene import Scene
-from holo2d.synth.scenes import build_scene
+from holo2d.synth.layers import Scene
+from holo2d.synth.catalogue import build_scene
 
 __all__ = ["Synthetic", "synthesize", "default_shape", "DEFAULT_PITCH", "DEFAULT_MICRO_IMAGES"]
 

@@ -9,12 +9,12 @@ from pathlib import Path
 import click
 import numpy as np
 
-from holo2d._cli_common import common_options
+from holo2d.cli import common_options
 from holo2d.camera import GRIDS, Camera
 from holo2d.errors import InputError
 from holo2d.io import atomic_write, check_new, write_image
 from holo2d.output import write_patch_map
-from holo2d.synth.scenes import SCENES
+from holo2d.synth.catalogue import SCENES
 from holo2d.synth.synthetic import DEFAULT_MICRO_IMAGES, DEFAULT_PITCH, synthesize
 
 log = logging.getLogger("holo2d")

@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 
 from holo2d.errors import InputError
-from holo2d.synth.scene import Layer, Scene
+from holo2d.synth.layers import Layer, Scene
 
 __all__ = ["SCENES", "SceneBuilder", "scene_names", "build_scene", "sample_image"]
 
@@ -69,8 +69,8 @@ def _resize_matrix(n_out: int, n_in: int):
     """Resampling weights from ``n_in`` to ``n_out`` pixels: exact area averaging when
     shrinking, linear interpolation when enlarging."""
     if n_out < n_in:
-        from holo2d.synth.render import _area_matrix
-        return _area_matrix(n_out, 0.0, float(n_in), 0, n_in)
+        from holo2d.synth.render import area_matrix
+        return area_matrix(n_out, 0.0, float(n_in), 0, n_in)
     return _interp_matrix((np.arange(n_out) + 0.5) * n_in / n_out - 0.5, n_in)
 
 
