@@ -471,12 +471,13 @@ def _on_the_discs(src: np.ndarray, cam: Camera, moveable: bool = True):
     f = min(1.0, math.sqrt(min(2000 * abs(float(np.linalg.det(A))), 4e6) / (h * w)))
     ch, cw = max(MIN_SIDE, int(h * f)), max(MIN_SIDE, int(w * f))
     y0, x0 = (h - ch) // 2, (w - cw) // 2
-    gray = _block_gray(src[y0:y0 + ch, x0:x0 + cw], 1)
     # dark gaps cover a tenth of the image or more (discs of 0.95 of half the pitch: 18 % of
-    # a hexagonal cell); without so many dark pixels there is nothing to move onto
-    lo, hi = np.percentile(gray[::4, ::4], [10, 75])
+    # a hexagonal cell); without so many dark pixels there is nothing to move onto (read on
+    # every third pixel and row: cheap)
+    lo, hi = np.percentile(_block_gray(src[y0:y0 + ch:3, x0:x0 + cw:3], 1), [10, 75])
     if lo > _GAP_DARK * hi:
         return cam, found
+    gray = _block_gray(src[y0:y0 + ch, x0:x0 + cw], 1)
     origin = np.array([x0, y0], float)
     base = np.array([cam.offset_x, cam.offset_y]) - origin
     cands = [base + A @ np.array([i / 6, j / 6]) for i in range(6) for j in range(6) if i or j]
