@@ -245,8 +245,8 @@ def _first_image(raw):
               help="Output image (.png, .tif, .bmp); for a video or frame sequence RAW, "
                    "a folder or a video file (.mp4, .mkv, ...).")
 @click.option("-m", "--method", default=None,
-              help=f"ave, vsbe, sspe, sspbe, dme, dbe, dapbe, rpbe or refocus [default: {DEFAULT} "
-                   "for plenoptic 2.0, refocus for plenoptic 1.0]")
+              help=f"ave, vsbe, sspe, sspbe, dme, dbe, dapbe, rpbe or refocus "
+                   f"[default: {DEFAULT} for plenoptic 2.0, refocus for plenoptic 1.0]")
 @click.option("--optics", type=click.Choice(["auto", "p1", "p2"]), default="auto", show_default=True,
               help="Plenoptic 1.0 (micro-images image the pupil: light-field microscopes, "
                    "Lytro) or 2.0 (focused: micro-images hold scene patches); auto detects it.")
