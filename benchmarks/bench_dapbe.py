@@ -15,7 +15,7 @@ The scene is a textured surface whose patch size grows from 0.12 to 0.3
 pitch across the image, so the NCC search, Eq. 18 and the projection see
 realistic work.  ``fast`` is :func:`holo2d.dapbe.dapbe`; ``v1`` is the first
 straightforward version: the NumPy similarity map
-(:mod:`holo2d.patches._reference`, vectorised over micro-images, one
+(``tests/_reference.py``, vectorised over micro-images, one
 ``(r, q)`` at a time) with the same estimator, optimisation and projection
 kernel.  Each process times ``light_field`` + the whole pipeline (numba's
 first-call initialisation and cache loading included); the wall time is the
@@ -44,7 +44,8 @@ import numpy as np
 from holo2d.camera import Camera, light_field
 from holo2d.dapbe import dapbe
 from holo2d.patches import disparity, estimator, optimise_patch_sizes, similarity_map
-from holo2d.patches._reference import similarity_map_reference
+sys.path.insert(0, sys.argv[4])                    # tests/: the test-only NumPy baseline
+from _reference import similarity_map_reference
 from holo2d.render.projection import project_blend
 t_import = time.perf_counter() - t_import
 path, pitch, version = sys.argv[1], float(sys.argv[2]), sys.argv[3]
@@ -110,7 +111,8 @@ def make_raw(shape, pitch, seed=0):
 
 
 def run(path, pitch, version, env=None):
-    out = subprocess.run([sys.executable, "-c", CHILD, str(path), str(pitch), version],
+    tests = str(Path(__file__).resolve().parents[1] / "tests")
+    out = subprocess.run([sys.executable, "-c", CHILD, str(path), str(pitch), version, tests],
                          capture_output=True, text=True, check=True, env=env)
     return json.loads(out.stdout.strip().splitlines()[-1])
 

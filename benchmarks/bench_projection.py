@@ -98,8 +98,10 @@ def main(argv):
     import numba
 
     from holo2d.dapbe import dapbe
-    from holo2d.render.projection import (_patch_array, _render, output_shape, project_blend,
-                                          project_blend_reference)
+    from holo2d.render.projection import _patch_array, _render, output_shape, project_blend
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from _reference import project_blend_reference   # the test-only NumPy baseline
 
     repeat = int(argv[argv.index("--repeat") + 1]) if "--repeat" in argv else 5
     print(f"numba {numba.__version__}, {numba.get_num_threads()} threads, "

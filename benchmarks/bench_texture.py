@@ -12,12 +12,16 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 CASE = r'''
 import json, resource, sys, time
 import numpy as np
 from holo2d.camera import Camera, light_field
-from holo2d.render.projection import project_blend, project_blend_reference
+from holo2d.render.projection import project_blend
+
+sys.path.insert(0, sys.argv[2])                    # tests/: the test-only NumPy baseline
+from _reference import project_blend_reference
 from holo2d.render.texture import ave, sspe
 name = sys.argv[1]
 raw = np.random.default_rng(0).random((5433, 7240, 3), dtype=np.float32)
@@ -39,7 +43,9 @@ print(json.dumps({"case": name, "first_s": first, "best_s": min(runs), "peak_gib
 
 
 def run(name):
-    out = subprocess.run([sys.executable, "-c", CASE, name], capture_output=True, text=True, check=True)
+    tests = str(Path(__file__).resolve().parents[1] / "tests")
+    out = subprocess.run([sys.executable, "-c", CASE, name, tests], capture_output=True, text=True,
+                         check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 

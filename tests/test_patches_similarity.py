@@ -8,7 +8,7 @@ from holo2d.camera import Camera, light_field
 from holo2d.errors import InputError
 from holo2d.patches import (disparity, estimator, inconsistent_series, patch_sizes,
                             similarity_map)
-from holo2d.patches._reference import similarity_map_reference
+from _reference import similarity_map_reference
 from holo2d.patches.similarity import (FLAT_STD, NEIGHBOURS, lookup_geometry, ncc, neighbours,
                                        scaled_template_sizes)
 

@@ -4,7 +4,8 @@ import pytest
 
 from holo2d.camera import Camera, light_field
 from holo2d.errors import InputError
-from holo2d.render.projection import project_blend, project_blend_reference
+from _reference import project_blend_reference
+from holo2d.render.projection import project_blend
 from holo2d.render.texture import _upsample_bicubic, ave, focal_stack, patch_samples, sspbe, sspe, vsbe
 
 

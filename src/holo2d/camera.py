@@ -43,7 +43,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Camera", "LightField", "light_field", "cell_bounds"]
+__all__ = ["Camera", "LightField", "light_field", "cell_bounds", "bilinear_gather"]
 
 GRIDS = ("square", "hex")
 
@@ -444,7 +444,7 @@ class LightField:
         ys = self.centres[:, :, 1, None, None] + dv[None, None, :, None]
         xs, ys = np.broadcast_arrays(xs, ys)
         b = self.bounds[:, :, :, None, None]
-        return _bilinear_gather(self.image, xs, ys, (b[0], b[2]), (b[1], b[3]))
+        return bilinear_gather(self.image, xs, ys, (b[0], b[2]), (b[1], b[3]))
 
     def micro_images(self):
         """Iterate over ``(k, l, centre, micro_image)`` of the complete micro-images."""
@@ -469,7 +469,7 @@ def cell_bounds(centres: np.ndarray, camera: Camera, shape) -> np.ndarray:
                      np.clip(np.ceil(cy + hy - 0.5) - 1, 0, h - 1)]).astype(np.intp)
 
 
-def _bilinear_gather(image: np.ndarray, xs: np.ndarray, ys: np.ndarray,
+def bilinear_gather(image: np.ndarray, xs: np.ndarray, ys: np.ndarray,
                      lo: tuple, hi: tuple) -> np.ndarray:
     """Bilinear samples of ``image`` at continuous positions (pixel centres at +0.5).
 

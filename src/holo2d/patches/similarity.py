@@ -686,7 +686,7 @@ def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> np.nd
     per ring of the largest template) and the window sums of ``S`` come from
     integral images; other neighbours (hexagonal diagonals, rotated grids)
     use a direct bilinear kernel.  Both agree with the straightforward NumPy
-    version :func:`holo2d.patches._reference.similarity_map_reference` to
+    version ``similarity_map_reference`` (tests/_reference.py) to
     float32 rounding.
 
     Examples

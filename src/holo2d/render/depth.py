@@ -36,7 +36,7 @@ from holo2d.patches.depth_labels import (MIN_NCC, coarse_depth_map, iterative_la
 from holo2d.render.depth_terms import (CAP, bayer_masks, contrast_weights, data_scale, data_terms,
                                        label_values, luma_light_field, normalise_data_terms,
                                        owned_samples)
-from holo2d.render.projection import (_check_pov, output_grid, output_shape, patch_centre_offset,
+from holo2d.render.projection import (check_pov, output_grid, output_shape, patch_centre_offset,
                                       project_blend)
 
 __all__ = ["dme", "dbe", "DmeResult", "DbeResult", "magnify_patches", "tile_patches",
@@ -305,7 +305,7 @@ def dme(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediates
     ((60, 75), (4, 5), True)
     """
     pov = (float(pov[0]), float(pov[1]))
-    _check_pov(lf, pov)
+    check_pov(lf, pov)
     L, K = lf.grid_shape
     if patch_map is not None:
         ps = np.asarray(patch_map, np.float64)
@@ -493,7 +493,7 @@ def dbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediates
     (60, 75)
     """
     pov = (float(pov[0]), float(pov[1]))
-    _check_pov(lf, pov)
+    check_pov(lf, pov)
     if bayer is not None:
         if lf.image.ndim != 2:
             raise InputError("a Bayer raw is a 2-D mosaic; this image has colour channels "

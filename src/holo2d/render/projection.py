@@ -53,7 +53,7 @@ import numpy as np
 from holo2d.camera import LightField
 from holo2d.errors import InputError
 
-__all__ = ["project_blend", "output_shape", "output_grid", "patch_centre_offset"]
+__all__ = ["project_blend", "output_shape", "output_grid", "patch_centre_offset", "check_pov"]
 
 _TRUNCATE = 3.0
 # below this many (output pixel, micro-image) candidates the scatter kernel runs serially
@@ -89,7 +89,8 @@ def patch_centre_offset(lf: LightField, pov) -> tuple[float, float]:
     return lf.camera.patch_offset(pov)
 
 
-def _check_pov(lf, pov):
+def check_pov(lf, pov):
+    """Refuse a PoV outside the micro-image (one line naming the limit)."""
     ny, nx = lf.samples
     if not (np.isfinite(pov[0]) and np.isfinite(pov[1])):
         raise InputError(f"PoV must be finite, got {pov}")
@@ -717,7 +718,7 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
     >>> img.shape, round(float(img.mean()), 4)
     ((20, 30), 0.25)
     """
-    _check_pov(lf, pov)
+    check_pov(lf, pov)
     aperture = float(aperture)
     if not (aperture > 0 and math.isfinite(aperture)):
         raise InputError(f"aperture must be positive, got {aperture}")
@@ -750,49 +751,3 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         return result
     extra = (result,) + ((wsum,) if return_weights else ()) + ((var,) if return_variance else ())
     return extra
-
-
-def project_blend_reference(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
-                            aperture: float = 1.0) -> np.ndarray:
-    """Straightforward NumPy scatter version of :func:`project_blend` (Eq. 19-28).
-
-    Loops over micro-images and, for each, evaluates its bilinear samples at
-    every output position its projection covers.  Kept as the baseline that
-    the benchmarks compare against and as an independent check in the tests.
-    """
-    from holo2d.camera import _bilinear_gather
-
-    _check_pov(lf, pov)
-    ps = _patch_array(lf, patch_size)
-    shape = output_shape(lf, out_height)
-    xs, ys = output_grid(lf, shape)
-    image = lf.image if lf.image.ndim == 3 else lf.image[..., None]
-    C = image.shape[-1]
-    L, K = lf.grid_shape
-    mu_x, mu_y = lf.camera.mu
-    hx, hy = lf.camera.pitch_x / 2, lf.camera.pitch_y / 2
-    ox, oy = patch_centre_offset(lf, pov)
-    sign = -1.0 if lf.camera.inverted else 1.0
-    acc = np.zeros(shape + (C,), np.float64)
-    wt = np.zeros(shape, np.float64)
-    for l in range(L):
-        for k in range(K):
-            p = ps[l, k]
-            cx, cy = lf.centres[l, k]
-            sig = aperture * p
-            jx = np.flatnonzero(np.abs(xs - cx) <= _TRUNCATE * sig * mu_x / p + 1e-9)
-            iy = np.flatnonzero(np.abs(ys - cy) <= _TRUNCATE * sig * mu_y / p + 1e-9)
-            if jx.size == 0 or iy.size == 0:
-                continue
-            du, dv = np.meshgrid(sign * (xs[jx] - cx) * p / mu_x, sign * (ys[iy] - cy) * p / mu_y)
-            r2 = (du ** 2 + dv ** 2) / sig ** 2
-            sx, sy = ox + du, oy + dv
-            inside = (np.abs(sx) <= hx) & (np.abs(sy) <= hy) & (r2 <= _TRUNCATE ** 2)
-            wgt = np.where(inside, np.exp(-0.5 * r2), 0.0)
-            b = lf.bounds[:, l, k]
-            vals = _bilinear_gather(image, cx + sx, cy + sy, (b[0], b[2]), (b[1], b[3]))
-            acc[iy[:, None], jx[None, :]] += wgt[..., None] * vals
-            wt[iy[:, None], jx[None, :]] += wgt
-    out = np.where(wt[..., None] > 0, acc / np.maximum(wt, 1e-300)[..., None], 0.0)
-    out = out.astype(np.float32)
-    return out[..., 0] if lf.image.ndim == 2 else out

@@ -17,7 +17,7 @@ import numpy as np
 
 from holo2d.camera import LightField
 from holo2d.errors import InputError
-from holo2d.render.projection import _check_pov, patch_centre_offset, project_blend
+from holo2d.render.projection import check_pov, patch_centre_offset, project_blend
 
 __all__ = ["ave", "vsbe", "sspe", "sspbe", "focal_stack", "patch_samples"]
 
@@ -78,7 +78,7 @@ def ave(lf: LightField, *, pov=(0.0, 0.0)) -> np.ndarray:
     -------
     (L, K[, C]) float32 array: one pixel per micro-image.
     """
-    _check_pov(lf, pov)
+    check_pov(lf, pov)
     ny, nx = lf.samples
     ox, oy = patch_centre_offset(lf, pov)
     u = int(math.floor((nx - 1) / 2 + ox + 0.5))
