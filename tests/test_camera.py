@@ -159,3 +159,18 @@ def test_aperture_model_refuses_impossible_values(bad):
     from holo2d.errors import InputError
     with pytest.raises(InputError):
         Camera(pitch_x=20, **bad)
+
+
+@pytest.mark.parametrize("cam, shape", [(Camera(pitch_x=17.0, grid="hex"), (160, 220, 3)),
+                                        (Camera(pitch_x=13.3, rotation=1.2), (150, 170)),
+                                        (Camera(pitch_x=20.5, pitch_y=19.7, offset_x=9.1),
+                                         (120, 160, 3))])
+def test_compiled_resampling_is_bilinear_gather_to_the_bit(cam, shape):
+    from holo2d.camera import bilinear_gather
+    img = np.random.default_rng(5).random(shape, dtype=np.float32)
+    lf = light_field(img, cam)
+    du, dv = lf.sample_offsets()
+    xs, ys = np.broadcast_arrays(lf.centres[:, :, 0, None, None] + du[None, None, None, :],
+                                 lf.centres[:, :, 1, None, None] + dv[None, None, :, None])
+    b = lf.bounds[:, :, :, None, None]
+    np.testing.assert_array_equal(lf.data, bilinear_gather(img, xs, ys, (b[0], b[2]), (b[1], b[3])))

@@ -438,13 +438,11 @@ class LightField:
         centre; the result is ``(L, K, V, U[, C])``.  One interpolation from
         the pre-processed image, inside each micro-image's cell only.
         """
-        du = np.asarray(du, np.float64)
-        dv = np.asarray(dv, np.float64)
-        xs = self.centres[:, :, 0, None, None] + du[None, None, None, :]
-        ys = self.centres[:, :, 1, None, None] + dv[None, None, :, None]
-        xs, ys = np.broadcast_arrays(xs, ys)
-        b = self.bounds[:, :, :, None, None]
-        return bilinear_gather(self.image, xs, ys, (b[0], b[2]), (b[1], b[3]))
+        from holo2d.resample import micro_image_samples  # compiled; the same numbers as
+
+        # bilinear_gather on the broadcast positions, without their float64 copies
+        return micro_image_samples(self.image, self.centres, self.bounds,
+                                   np.asarray(du, np.float64), np.asarray(dv, np.float64))
 
     def micro_images(self):
         """Iterate over ``(k, l, centre, micro_image)`` of the complete micro-images."""
