@@ -181,3 +181,11 @@ def test_compiled_merge_and_choice_agree_with_the_numpy_ones():
     out = np.empty((9, 7, 3), np.float32)
     _merge_choose(*[x for p in parts for x in p], out)
     np.testing.assert_allclose(out, want, atol=1e-5)
+
+
+def test_the_method_module_table_matches_the_registry():
+    from holo2d import methods
+    names = methods.names()
+    assert set(names) == set(methods.MODULE_OF)
+    for name in names:
+        assert methods.REGISTRY[name].func.__module__ == methods.MODULE_OF[name], name

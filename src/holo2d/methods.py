@@ -39,6 +39,13 @@ REGISTRY: dict[str, Method] = {}
 _METHOD_MODULES = ("holo2d.render.texture", "holo2d.render.dapbe", "holo2d.render.depth",
                    "holo2d.render.rpbe", "holo2d.render.plenoptic1")
 _loaded = False
+#: the module that registers each method, so that :func:`get` imports only that one
+#: (tests/test_rpbe.py checks this table against the registry)
+MODULE_OF = {"ave": "holo2d.render.texture", "vsbe": "holo2d.render.texture",
+             "sspe": "holo2d.render.texture", "sspbe": "holo2d.render.texture",
+             "dapbe": "holo2d.render.dapbe", "dme": "holo2d.render.depth",
+             "dbe": "holo2d.render.depth", "rpbe": "holo2d.render.rpbe",
+             "refocus": "holo2d.render.plenoptic1"}
 
 
 def register(name: str, *, takes_patch: bool = False, has_patch_map: bool = False,
@@ -71,8 +78,14 @@ def names() -> list[str]:
 
 
 def get(name: str) -> Method:
-    """The method registered as ``name``; InputError if there is none."""
-    _load()
+    """The method registered as ``name``; InputError if there is none.
+
+    Imports only the module of ``name`` (:data:`MODULE_OF`), not every method's.
+    """
+    if name not in REGISTRY and name in MODULE_OF:
+        importlib.import_module(MODULE_OF[name])
+    if name not in REGISTRY:
+        _load()
     try:
         return REGISTRY[name]
     except KeyError:
