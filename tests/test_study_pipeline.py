@@ -215,13 +215,15 @@ def test_rerun_skips_done_images_and_resumes(study, tmp_path):
     assert resumed["computed"] == ["smooth", "periodic"]
     assert (copy / "images" / "periodic-dapbe.png").is_file()
     assert [r["image"] for r in resumed["records"]] == [r["image"] for r in first["records"]]
-    # images from the cache are unchanged; redone ones give the same numbers, except DAPBe:
-    # its NCC kernel (holo2d.patches.similarity, fastmath) gives slightly different
-    # numbers when numba compiles it in this process than when it loads it from numba's
-    # cache, as the workers may have done (and AQI's kernel can differ in the last bit)
+    # images from the cache are unchanged; redone ones give the same numbers, except the
+    # two methods that search patch sizes by NCC (DAPBe and the default, RPBe): the NCC
+    # kernel (holo2d.patches.similarity, fastmath) gives slightly different numbers when
+    # numba compiles it in this process than when it loads it from numba's cache, as the
+    # workers may have done (and AQI's kernel can differ in the last bit)
+    from holo2d.methods import DEFAULT
     for a, b in zip(resumed["records"], first["records"]):
         redone = a["scene"] in ("smooth", "periodic")
-        if redone and a["method"] == "dapbe":
+        if redone and a["method"] in ("dapbe", DEFAULT):
             assert np.isfinite([a[k] for k in key[2:]]).all()
         elif redone:
             assert [a[k] for k in key[2:]] == pytest.approx([b[k] for k in key[2:]], rel=1e-12)
