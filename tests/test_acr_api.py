@@ -4,6 +4,7 @@ from __future__ import annotations
 import csv
 import io
 import random
+import re
 import socket
 import time
 
@@ -41,7 +42,8 @@ def test_operator_pages_refuse_without_the_password(env, auth):
         assert r.status_code == 401, path
     with env["app"].state.sessionmaker() as session:
         assert session.scalars(select(Subject)).all() == []
-    assert "S9" not in client.get(f"/op/studies/{study_id}", auth=AUTH).text
+    # the code as a word: the page's random form token may hold the letters "S9"
+    assert not re.search(r"\bS9\b", client.get(f"/op/studies/{study_id}", auth=AUTH).text)
 
 
 def test_operator_forms_need_the_form_token(env):
