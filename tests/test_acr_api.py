@@ -196,7 +196,10 @@ def test_subject_page_shows_no_scores_and_unknown_tokens_404(env):
     other = register(env, study_id, "S2")
     play(env, other, [5, 4, 5, 1, 2, 3])
     page = env["client"].get(f"/s/{token}").text
-    assert "Excellent" in page and "S2" not in page and "mos" not in page.lower()
+    # the page's random tokens (its own link, the form token) may hold any letters: drop them
+    words = re.sub(r"[A-Za-z0-9_-]{20,}", " ", page)
+    assert "Excellent" in page and not re.search(r"\bS2\b", words)
+    assert "mos" not in words.lower()
     assert "test_0" not in page  # image names are not shown to subjects
     trial = next_trial(env, token)
     assert set(trial) == {"done", "trial", "image", "show", "phase", "index", "count",
