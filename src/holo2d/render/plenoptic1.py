@@ -20,7 +20,8 @@ from holo2d.camera import LightField
 from holo2d.errors import InputError
 from holo2d.methods import register
 
-__all__ = ["optics_score", "detect_optics", "P1_THRESHOLD", "P1_MAX_SAMPLES", "sub_aperture_views",
+__all__ = ["optics_score", "detect_optics", "score_subset", "P1_THRESHOLD", "P1_MAX_SAMPLES",
+           "SCORE_MICRO_IMAGES", "SCORE_SAMPLES", "sub_aperture_views",
            "estimate_shift", "refocus", "RefocusResult"]
 
 #: below this :func:`optics_score` a raw is taken as plenoptic 1.0.  Measured with the
@@ -39,9 +40,43 @@ P1_MAX_SAMPLES = 24
 LIT = 0.5
 
 
+#: :func:`optics_score` looks at an evenly spread grid of at most this many micro-images
+#: (fewer when they are large: about :data:`SCORE_SAMPLES` samples in all), so that it
+#: costs milliseconds on any raw.  Every decision measured is unchanged: lfm_guv 0.142
+#: and the synthetic scenes (smaller grids) exactly, georgiev_253a 0.350 -> 0.342, while
+#: the scores far above the threshold move more (ii_gn 1.9 -> 1.7, ii_ms 86 -> 43)
+SCORE_MICRO_IMAGES = 1024
+#: the sample budget of the subset (at least 256 micro-images are kept)
+SCORE_SAMPLES = 1 << 19
+
+
 def _gray(lf: LightField) -> np.ndarray:
-    d = lf.data.astype(np.float64)
-    return d.mean(-1) if d.ndim == 5 else d
+    return _gray_of(lf.data)
+
+
+def _gray_of(data: np.ndarray) -> np.ndarray:
+    if data.ndim == 5:
+        return data.mean(-1, dtype=np.float64)
+    return data.astype(np.float64)
+
+
+def score_subset(grid_shape, samples) -> tuple[np.ndarray, np.ndarray]:
+    """The rows and columns of the micro-images :func:`optics_score` looks at.
+
+    An evenly spread grid (both ends included, the grid's aspect kept) of at
+    most :data:`SCORE_MICRO_IMAGES` micro-images, fewer for large ones (about
+    :data:`SCORE_SAMPLES` samples, never under 256 micro-images); the whole
+    grid when it is smaller.  Deterministic: it depends on the shapes only.
+    """
+    n_l, n_k = int(grid_shape[0]), int(grid_shape[1])
+    per = max(1, int(samples[0]) * int(samples[1]))
+    count = min(SCORE_MICRO_IMAGES, max(256, SCORE_SAMPLES // per))
+    if n_l * n_k <= count:
+        return np.arange(n_l), np.arange(n_k)
+    rows = min(n_l, max(1, int(round(np.sqrt(count * n_l / n_k)))))
+    cols = min(n_k, max(1, count // rows))
+    return (np.unique(np.linspace(0, n_l - 1, rows).round().astype(np.intp)),
+            np.unique(np.linspace(0, n_k - 1, cols).round().astype(np.intp)))
 
 
 def optics_score(lf: LightField) -> float:
@@ -54,9 +89,11 @@ def optics_score(lf: LightField) -> float:
     micro-image is the pupil, scaled by the scene's brightness at that
     micro-lens (score << 1); in plenoptic 2.0 each holds a different patch of
     the scene (score >~ 1).  Dark micro-images (mean < 25 % of the median)
-    are left out.
+    are left out.  Computed on the evenly spread micro-images of
+    :func:`score_subset` (all of them on a small grid).
     """
-    d = _gray(lf)
+    rows, cols = score_subset(lf.data.shape[:2], lf.data.shape[2:4])
+    d = _gray_of(lf.data[np.ix_(rows, cols)])
     d = d.reshape(-1, d.shape[2] * d.shape[3])
     m = d.mean(1)
     keep = m > 0.25 * np.median(m)
@@ -72,10 +109,15 @@ def optics_score(lf: LightField) -> float:
 
 def detect_optics(lf: LightField) -> tuple[str, float]:
     """``('p1' | 'p2', score)``: plenoptic 1.0 when :func:`optics_score` is below
-    :data:`P1_THRESHOLD` and the micro-images are at most :data:`P1_MAX_SAMPLES` wide."""
+    :data:`P1_THRESHOLD` and the micro-images are at most :data:`P1_MAX_SAMPLES` wide.
+
+    Wider micro-images are plenoptic 2.0 whatever their score, which is then
+    not computed (``score`` is NaN).
+    """
+    if max(lf.samples) > P1_MAX_SAMPLES:
+        return "p2", float("nan")
     score = optics_score(lf)
-    small = max(lf.samples) <= P1_MAX_SAMPLES
-    return ("p1" if score < P1_THRESHOLD and small else "p2"), score
+    return ("p1" if score < P1_THRESHOLD else "p2"), score
 
 
 def sub_aperture_views(lf: LightField):
