@@ -170,7 +170,8 @@ def test_partial_blends_merge_into_the_whole_blend():
 
 
 def test_compiled_merge_and_choice_agree_with_the_numpy_ones():
-    from holo2d.render.rpbe import _merge_choose, merge_blends
+    from holo2d.render import _rpbe
+    from holo2d.render.rpbe import merge_blends
     rng = np.random.default_rng(3)
     parts = [(rng.random((9, 7, 3), np.float32), rng.random((9, 7)).astype(np.float32) + 0.1,
               rng.random((9, 7)).astype(np.float32) * 0.01) for _ in range(3)]
@@ -179,8 +180,9 @@ def test_compiled_merge_and_choice_agree_with_the_numpy_ones():
     hi = merge_blends(parts[0], parts[2])
     want = choose_by_consistency(lo[0], lo[1], lo[2], hi[0], hi[1], hi[2])
     out = np.empty((9, 7, 3), np.float32)
-    _merge_choose(*[x for p in parts for x in p], out)
-    np.testing.assert_allclose(out, want, atol=1e-5)
+    for threads in (1, 2):
+        _rpbe.merge_choose(*[x for p in parts for x in p], out, threads)
+        np.testing.assert_allclose(out, want, atol=1e-5)
 
 
 def test_the_method_module_table_matches_the_registry():

@@ -194,19 +194,18 @@ def test_scatter_extreme_patch_sizes_and_output_sizes():
 
 @pytest.mark.parametrize("serial_pairs", [0, 10**12])  # parallel, serial
 def test_scatter_does_not_depend_on_the_thread_count(monkeypatch, serial_pairs):
-    import numba
-
+    from holo2d import threads
     from holo2d.render import projection
     monkeypatch.setattr(projection, "_SERIAL_PAIRS", serial_pairs)
     lf = light_field(_raw((180, 240, 3), seed=10), Camera(pitch_x=12, grid="hex"))
     ps = np.random.default_rng(11).uniform(2, 8, lf.grid_shape)
-    n = numba.get_num_threads()
-    try:
-        numba.set_num_threads(1)
+    with threads.limited(1):
         one = project_blend(lf, ps, out_height=170, return_weights=True, return_variance=True)
+    threads.set_num_threads(3)  # more threads than cores: bands still summed in one order
+    try:
+        many = project_blend(lf, ps, out_height=170, return_weights=True, return_variance=True)
     finally:
-        numba.set_num_threads(n)
-    many = project_blend(lf, ps, out_height=170, return_weights=True, return_variance=True)
+        threads.set_num_threads(threads.default_threads())
     for x, y in zip(one, many):
         np.testing.assert_array_equal(x, y)
     ref = project_blend_reference(lf, ps, out_height=170)

@@ -148,13 +148,20 @@ class Extraction:
 
 
 def _compile_notice():
-    """:func:`holo2d.jit.first_run` for the shared projection kernel and the NCC search."""
-    from holo2d.jit import first_run
-    from holo2d.patches import similarity
-    from holo2d.render import projection
+    """:func:`holo2d.jit.first_run` for the numba kernels of the holo2d modules imported so far.
 
-    kernels = [getattr(similarity, n) for n in dir(similarity) if n.endswith("_kernel")]
-    return first_run([projection._blend_kernel_scatter, *kernels])
+    The default path's kernels are compiled at install time (the Cython core)
+    and need no notice; methods with numba kernels (the depth methods' data
+    terms, the per-pixel gather) compile them on their first run.
+    """
+    import sys
+
+    from holo2d.jit import first_run
+
+    kernels = [k for name, mod in list(sys.modules.items())
+               if name.startswith("holo2d.") and mod is not None
+               for k in vars(mod).values() if type(k).__name__ == "CPUDispatcher"]
+    return first_run(kernels)
 
 
 def render(lf: LightField, method: str = DEFAULT, *, pov=(0.0, 0.0), patch=None,

@@ -40,13 +40,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
-from scipy.ndimage import median_filter
 
+from holo2d import threads
 from holo2d.camera import LightField
 from holo2d.errors import InputError
 from holo2d.methods import register
+from holo2d.render import _rpbe
 
 __all__ = ["rpbe", "RpbeResult", "subpixel_patch_sizes", "regularise_patch_sizes",
            "edge_patch_maps", "merge_blends", "choose_by_consistency", "SPREAD", "MIN_CONFIDENCE", "OUTLIER", "EDGE"]
@@ -138,6 +138,16 @@ def subpixel_patch_sizes(theta: np.ndarray):
     return q, conf, interior
 
 
+def _neighbourhoods(a: np.ndarray) -> np.ndarray:
+    """The 3 x 3 neighbourhood of every micro-image, ``(L, K, 3, 3)``, edges repeated.
+
+    The border rule of ``scipy.ndimage``'s ``mode="nearest"``: the median,
+    minimum and maximum over it are that module's 3 x 3 filters, without
+    importing it (a fifth of a second of a small extraction).
+    """
+    return np.lib.stride_tricks.sliding_window_view(np.pad(a, 1, mode="edge"), (3, 3))
+
+
 def regularise_patch_sizes(q: np.ndarray, confidence: np.ndarray, interior: np.ndarray,
                            min_confidence: float = MIN_CONFIDENCE, outlier: float = OUTLIER):
     """The regularised patch-size map on the micro-image graph (docs/rpbe.md R2-R3).
@@ -169,7 +179,7 @@ def regularise_patch_sizes(q: np.ndarray, confidence: np.ndarray, interior: np.n
     reliable = np.isfinite(q) & interior & (confidence >= min_confidence)
     default = float(np.nanmedian(q)) if np.isfinite(q).any() else 1.0
     filled = fill_unreliable(q, reliable, default)
-    med = median_filter(filled, size=3, mode="nearest")
+    med = np.median(_neighbourhoods(filled), axis=(-2, -1))
     out = np.where(np.abs(filled - med) > outlier, med, filled)
     return out, reliable
 
@@ -193,47 +203,12 @@ def edge_patch_maps(patch_map: np.ndarray, edge: float = EDGE):
     >>> lo.tolist(), hi.tolist()
     ([[6.0, 6.0, 6.0, 6.0, 11.0, 11.0]], [[6.0, 6.0, 11.0, 11.0, 11.0, 11.0]])
     """
-    from scipy.ndimage import maximum_filter, minimum_filter
-
     pm = np.asarray(patch_map, np.float64)
-    hi_k = maximum_filter(pm, size=3, mode="nearest")
-    lo_k = minimum_filter(pm, size=3, mode="nearest")
+    win = _neighbourhoods(pm)
+    hi_k = win.max(axis=(-2, -1))
+    lo_k = win.min(axis=(-2, -1))
     on_edge = hi_k - lo_k > edge
     return np.where(on_edge, lo_k, pm), np.where(on_edge, hi_k, pm), on_edge
-
-
-@numba.njit(parallel=True, cache=True)
-def _merge_choose(img_a, w_a, v_a, img_lo, w_lo, v_lo, img_hi, w_hi, v_hi, out):
-    """:func:`merge_blends` of ``a`` with ``lo`` and with ``hi``, then :func:`choose_by_consistency`."""
-    h, w, C = img_a.shape
-    for i in numba.prange(h):
-        for j in range(w):
-            wa = float(w_a[i, j])
-            sa = v_a[i, j] * wa * C
-            for c in range(C):
-                sa += img_a[i, j, c] * img_a[i, j, c] * wa
-            best_var = np.inf
-            best_w = 0.0
-            for which in range(2):
-                img_b = img_lo if which == 0 else img_hi
-                wb = float(w_lo[i, j] if which == 0 else w_hi[i, j])
-                vb = v_lo[i, j] if which == 0 else v_hi[i, j]
-                wt = wa + wb
-                if wt <= 0:
-                    continue
-                s2 = sa + vb * wb * C
-                m2 = 0.0
-                for c in range(C):
-                    s2 += img_b[i, j, c] * img_b[i, j, c] * wb
-                    m = (img_a[i, j, c] * wa + img_b[i, j, c] * wb) / wt
-                    m2 += m * m
-                var = max(s2 / wt / C - m2 / C, 0.0)
-                # the front surface (hi, the second) wins ties
-                if which == 0 or var <= best_var or best_w <= 0:
-                    best_var = var
-                    best_w = wt
-                    for c in range(C):
-                        out[i, j, c] = (img_a[i, j, c] * wa + img_b[i, j, c] * wb) / wt
 
 
 def merge_blends(a, b):
@@ -243,7 +218,7 @@ def merge_blends(a, b):
     :func:`~holo2d.render.projection.project_blend` with
     ``return_weights=True, return_variance=True``; their weighted sums
     (Eq. 27-28 and the sum of squares) are recovered and added.  (RPBe
-    runs the same arithmetic compiled, fused with the choice of
+    runs the same arithmetic compiled, ``holo2d.render._rpbe``, fused with the choice of
     :func:`choose_by_consistency`.)
     """
     img_a, w_a, v_a = a
@@ -379,7 +354,7 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
         for img, w, var in parts:
             args += [img[..., None] if gray else img, w, var]
         out = np.empty_like(args[0])
-        _merge_choose(*args, out)
+        _rpbe.merge_choose(*args, out, threads.num_threads())
         image = out[..., 0] if gray else out
     # the lens-gain correction (R4) may lift a sample a hair above full scale
     np.clip(image, 0.0, 1.0, out=image)

@@ -1,0 +1,426 @@
+# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True, initializedcheck=False
+"""Compiled core of :mod:`holo2d.render.projection`: the scatter kernel (thesis Eq. 19-28).
+
+One patch size per micro-image (SSPBe, DAPBe, RPBe): each micro-image is
+scattered over its footprint on the X plane.  With ``PS_k`` fixed per
+micro-image, ``du`` (so the x part of the Gaussian and of the bilinear
+sampling) depends on the output column only, ``dv`` on the output row only.
+Pass 1 tabulates the column terms of every micro-image once (``du^2``,
+``exp(-du^2 / 2 sigma^2)``, ``x0``, ``x1``, ``a``); pass 2 hands out bands of
+output rows to the threads, and for every micro-image reaching into a band
+interpolates its sensor rows in use along x once, then blends row by row
+with ``w = wy[i] * wx[j]`` and ``val = (1 - b) top + b bottom``.  Every
+output pixel sums its micro-images in (l, k) order whatever the band height
+or the thread count, so the result depends on neither.
+
+With a lens-gain table (non-empty ``gain``) a sample of Gaussian weight
+``w``, bilinear value ``v`` and lens gain ``g`` counts with weight ``w g``
+and value ``v / g``, and samples with ``g < gain_min`` are left out
+(docs/rpbe.md Eq. R4); without one the sums are exactly Eq. 23-28.
+"""
+from cython.parallel cimport prange
+from libc.math cimport exp, floor, INFINITY
+from libc.stdlib cimport calloc, free, malloc
+from libc.string cimport memset
+
+ctypedef Py_ssize_t idx
+
+
+cdef inline idx _imin(idx a, idx b) noexcept nogil:
+    return a if a < b else b
+
+
+cdef inline idx _imax(idx a, idx b) noexcept nogil:
+    return a if a > b else b
+
+
+cdef struct Tables:
+    # pass 1's column terms, ``xoff[l, k]`` onwards for micro-image (l, k)
+    double *tdu2
+    double *twx
+    double *ta
+    double *tsx
+    idx *tx0
+    idx *tx1
+
+
+cdef struct Scratch:
+    # one worker's buffers: a band's sums, the interpolated sensor rows, per-row terms
+    double *acc
+    double *hrow
+    idx *ri
+    idx *ry0
+    idx *ry1
+    idx *rjl
+    idx *rjr
+    double *rb
+    double *rwy
+    double *rsy
+
+
+cdef inline void _plain_row3(double *dst, idx wpad, const double *top, const double *bot,
+                             idx cstride, const double *wx, double wy, double b,
+                             idx n) noexcept nogil:
+    """One row of Eq. 25-27 for three channels: ``dst[c] += w ((1 - b) top + b bot)``."""
+    cdef double *d0 = dst
+    cdef double *d1 = dst + wpad
+    cdef double *d2 = dst + 2 * wpad
+    cdef double *ws = dst + 3 * wpad
+    cdef const double *t0 = top
+    cdef const double *t1 = top + cstride
+    cdef const double *t2 = top + 2 * cstride
+    cdef const double *b0 = bot
+    cdef const double *b1 = bot + cstride
+    cdef const double *b2 = bot + 2 * cstride
+    cdef double ob = 1 - b, wgt
+    cdef idx t
+    for t in range(n):
+        wgt = wy * wx[t]
+        d0[t] += wgt * (ob * t0[t] + b * b0[t])
+        d1[t] += wgt * (ob * t1[t] + b * b1[t])
+        d2[t] += wgt * (ob * t2[t] + b * b2[t])
+        ws[t] += wgt
+
+
+cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double[:, :, ::1] centres,
+                      const long long[:, :, ::1] bounds, const double[:, ::1] ps,
+                      const double[::1] ys, double mu_y, double half_y, double pov_y, double sign,
+                      double aperture, const long long[:, ::1] jc0, const long long[:, ::1] xoff,
+                      const long long[:, ::1] ncand, const long long[:, ::1] ic0,
+                      const long long[:, ::1] ic1, const idx *lrow0, const idx *lrow1,
+                      Tables T, const idx *vfirst, const idx *vlast, const idx *vmin, Scratch S,
+                      idx nacc, idx wpad, idx maxrows, idx maxw, float[:, :, ::1] out,
+                      float[:, ::1] wsum, float[:, ::1] var, bint want_var,
+                      const double[::1] gain, double gain_step, double gain_min,
+                      double cut) noexcept nogil:
+    """Output rows ``r0 <= i < r1``; ``S.acc`` is zero on entry and is left zero."""
+    cdef idx H = image.shape[0], C = image.shape[2], L = ps.shape[0], K = ps.shape[1]
+    cdef idx w = out.shape[1], ng = gain.shape[0]
+    cdef bint weighted = ng > 0
+    cdef idx l, k, i, y, yy, t, q, r, c, ii, j, n, first, last, m, o, ylo, yhi, nrow
+    cdef idx ymn, ymx, ul, ur, jl, jr, nw, jbase, s0, jo, h0, h1, x0, x1, y0, y1, gq
+    cdef idx i_lo, i_hi, K_, KK
+    cdef double p, cy, sig, sig2, dm2, dv, sy, dv2, fy, a, wy, b, ob, wgt, val, sq, v, g, sx
+    cdef double sy2, wt, m2
+    cdef double *accr
+    cdef double *hr
+    for l in range(L):
+        if lrow1[l] < r0 or lrow0[l] >= r1:
+            continue
+        for k in range(K):
+            KK = l * K + k
+            first = vfirst[KK]
+            if first < 0:
+                continue
+            i_lo = _imax(ic0[l, k], r0)
+            i_hi = _imin(ic1[l, k], r1 - 1)
+            if i_lo > i_hi:
+                continue
+            last = vlast[KK]
+            m = vmin[KK]
+            o = xoff[l, k]
+            p = ps[l, k]
+            cy = centres[l, k, 1]
+            sig = aperture * p
+            sig2 = sig * sig
+            ylo = bounds[2, l, k]
+            yhi = bounds[3, l, k]
+            dm2 = T.tdu2[o + m]
+            # the rows of the band that micro-image (k, l) reaches: dv, y part of the
+            # weight and of the bilinear sampling, and the run of columns within 3 sigma
+            nrow = 0
+            ymn = H
+            ymx = -1
+            ul = ncand[l, k]
+            ur = -1
+            jl = m
+            jr = m
+            for i in range(i_lo, i_hi + 1):
+                dv = sign * (ys[i] - cy) * p / mu_y  # Eq. 20 inverted
+                sy = pov_y + dv
+                if sy < -half_y or sy > half_y:
+                    continue
+                dv2 = dv * dv
+                if (dm2 + dv2) / sig2 > cut:
+                    continue
+                # along the row r2 = (du^2 + dv^2) / sigma^2 falls up to column m and rises
+                # after it, so the columns with r2 <= 9 are one run around m: move its ends
+                # from the previous row's
+                if (T.tdu2[o + jl] + dv2) / sig2 > cut:
+                    jl += 1
+                    while (T.tdu2[o + jl] + dv2) / sig2 > cut:
+                        jl += 1
+                else:
+                    while jl > first and not (T.tdu2[o + jl - 1] + dv2) / sig2 > cut:
+                        jl -= 1
+                if (T.tdu2[o + jr] + dv2) / sig2 > cut:
+                    jr -= 1
+                    while (T.tdu2[o + jr] + dv2) / sig2 > cut:
+                        jr -= 1
+                else:
+                    while jr < last and not (T.tdu2[o + jr + 1] + dv2) / sig2 > cut:
+                        jr += 1
+                fy = cy + sy - 0.5
+                y0 = <idx>floor(fy)
+                S.rb[nrow] = fy - y0
+                S.rsy[nrow] = sy
+                y1 = _imin(_imax(y0 + 1, ylo), yhi)
+                y0 = _imin(_imax(y0, ylo), yhi)
+                S.ry0[nrow] = y0
+                S.ry1[nrow] = y1
+                S.rwy[nrow] = exp(-0.5 * (dv2 / sig2))  # y part of Eq. 26
+                S.rjl[nrow] = jl
+                S.rjr[nrow] = jr
+                S.ri[nrow] = i - r0
+                ymn = _imin(ymn, y0)
+                ymx = _imax(ymx, y1)
+                ul = _imin(ul, jl)
+                ur = _imax(ur, jr)
+                nrow += 1
+            if nrow == 0:
+                continue
+            nw = ur - ul + 1
+            # Eq. 23-24: the sensor rows in use, interpolated along x at every column
+            for y in range(ymn, ymx + 1):
+                yy = y - ymn
+                for t in range(nw):
+                    q = o + ul + t
+                    x0 = T.tx0[q]
+                    x1 = T.tx1[q]
+                    a = T.ta[q]
+                    if C == 3:
+                        hr = S.hrow + yy * maxw + t
+                        hr[0] = (1 - a) * image[y, x0, 0] + a * image[y, x1, 0]
+                        hr[maxrows * maxw] = (1 - a) * image[y, x0, 1] + a * image[y, x1, 1]
+                        hr[2 * maxrows * maxw] = (1 - a) * image[y, x0, 2] + a * image[y, x1, 2]
+                    else:
+                        for c in range(C):
+                            S.hrow[(c * maxrows + yy) * maxw + t] = \
+                                (1 - a) * image[y, x0, c] + a * image[y, x1, c]
+            # Eq. 25-27: y interpolation and the weighted sums, row by row
+            jbase = jc0[l, k]
+            for r in range(nrow):
+                ii = S.ri[r]
+                jl = S.rjl[r]
+                n = S.rjr[r] - jl + 1
+                wy = S.rwy[r]
+                b = S.rb[r]
+                ob = 1 - b
+                s0 = jl - ul
+                jo = jbase + jl
+                h0 = S.ry0[r] - ymn
+                h1 = S.ry1[r] - ymn
+                accr = S.acc + ii * nacc * wpad
+                if weighted:
+                    sy = S.rsy[r]
+                    sy2 = sy * sy
+                    for t in range(n):
+                        sx = T.tsx[o + jl + t]
+                        gq = <idx>((sx * sx + sy2) * gain_step)
+                        if gq >= ng:
+                            continue
+                        g = gain[gq]
+                        if g < gain_min:
+                            continue
+                        wgt = wy * T.twx[o + jl + t]
+                        j = jo + t
+                        sq = 0.0
+                        for c in range(C):
+                            hr = S.hrow + c * maxrows * maxw
+                            v = ob * hr[h0 * maxw + s0 + t] + b * hr[h1 * maxw + s0 + t]
+                            accr[c * wpad + j] += wgt * v
+                            sq += v * v
+                        accr[C * wpad + j] += wgt * g
+                        if want_var:
+                            accr[(C + 1) * wpad + j] += wgt * sq / g
+                elif want_var:
+                    for t in range(n):
+                        wgt = wy * T.twx[o + jl + t]
+                        for c in range(C):
+                            hr = S.hrow + c * maxrows * maxw
+                            val = ob * hr[h0 * maxw + s0 + t] + b * hr[h1 * maxw + s0 + t]
+                            accr[c * wpad + jo + t] += wgt * val
+                            accr[(C + 1) * wpad + jo + t] += wgt * val * val
+                        accr[C * wpad + jo + t] += wgt
+                elif C == 3:
+                    _plain_row3(accr + jo, wpad, S.hrow + h0 * maxw + s0,
+                                S.hrow + h1 * maxw + s0, maxrows * maxw, T.twx + o + jl, wy, b,
+                                n)
+                else:
+                    for t in range(n):
+                        wgt = wy * T.twx[o + jl + t]
+                        for c in range(C):
+                            hr = S.hrow + c * maxrows * maxw
+                            accr[c * wpad + jo + t] += \
+                                wgt * (ob * hr[h0 * maxw + s0 + t] + b * hr[h1 * maxw + s0 + t])
+                        accr[C * wpad + jo + t] += wgt
+    for ii in range(r1 - r0):  # Eq. 27-28, and the buffer back to zero
+        i = r0 + ii
+        accr = S.acc + ii * nacc * wpad
+        for j in range(w):
+            wt = accr[C * wpad + j]
+            wsum[i, j] = <float>wt
+            for c in range(C):
+                out[i, j, c] = <float>(accr[c * wpad + j] / wt) if wt > 0 else 0.0
+            if want_var and wt > 0:
+                m2 = 0.0
+                for c in range(C):
+                    m2 += accr[c * wpad + j] * accr[c * wpad + j]
+                v = (accr[(C + 1) * wpad + j] - m2 / wt) / (wt * C)
+                var[i, j] = <float>(v if v > 0.0 else 0.0)
+        memset(accr, 0, nacc * wpad * sizeof(double))
+
+
+def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
+                  const long long[:, :, ::1] bounds, const double[:, ::1] ps,
+                  const double[::1] xs, const double[::1] ys, double mu_x, double mu_y,
+                  double half_x, double half_y, double pov_x, double pov_y, double sign,
+                  double aperture, const long long[:, ::1] jc0, const long long[:, ::1] xoff,
+                  const long long[:, ::1] ncand, const long long[:, ::1] ic0,
+                  const long long[:, ::1] ic1, int band_h, int nworkers, float[:, :, ::1] out,
+                  float[:, ::1] wsum, float[:, ::1] var, const double[::1] gain,
+                  double gain_step, double gain_min, double truncate):
+    """Render ``out`` (h', w', C), ``wsum`` and, if ``var`` is not empty, ``var`` (Eq. 19-28).
+
+    ``jc0``/``ncand``: the first output column and the number of candidate
+    columns of each micro-image (``xoff``: their offsets in the tables);
+    ``ic0``/``ic1``: its first and last candidate output rows; ``band_h``
+    output rows per band; ``nworkers`` threads.
+    """
+    cdef idx C = image.shape[2], L = ps.shape[0], K = ps.shape[1], h = ys.shape[0]
+    cdef bint want_var = var.shape[0] > 0
+    cdef double cut = truncate * truncate
+    cdef idx ntab = 0, maxw = 1, maxrows = 2, l, k, t, o, j0, first, last, best, x0, KK
+    cdef idx nacc, nb, wpad, nwork, wk, bi, off, cc
+    cdef double p, cx, sig, sig2, du, du2, sx, fx, bestv
+    cdef bint near
+    for l in range(L):
+        for k in range(K):
+            ntab = _imax(ntab, xoff[l, k] + ncand[l, k])
+            maxw = _imax(maxw, ncand[l, k])
+            maxrows = _imax(maxrows, bounds[3, l, k] - bounds[2, l, k] + 1)
+    cdef Tables T
+    T.tdu2 = <double *>malloc(_imax(ntab, 1) * sizeof(double))
+    T.twx = <double *>malloc(_imax(ntab, 1) * sizeof(double))
+    T.ta = <double *>malloc(_imax(ntab, 1) * sizeof(double))
+    T.tsx = <double *>malloc(_imax(ntab, 1) * sizeof(double))
+    T.tx0 = <idx *>malloc(_imax(ntab, 1) * sizeof(idx))
+    T.tx1 = <idx *>malloc(_imax(ntab, 1) * sizeof(idx))
+    cdef idx *vfirst = <idx *>malloc(_imax(L * K, 1) * sizeof(idx))
+    cdef idx *vlast = <idx *>malloc(_imax(L * K, 1) * sizeof(idx))
+    cdef idx *vmin = <idx *>malloc(_imax(L * K, 1) * sizeof(idx))
+    cdef idx *lrow0 = <idx *>malloc(_imax(L, 1) * sizeof(idx))
+    cdef idx *lrow1 = <idx *>malloc(_imax(L, 1) * sizeof(idx))
+    cdef Scratch *SS = NULL
+    nwork = 0
+    try:
+        if (T.tdu2 == NULL or T.twx == NULL or T.ta == NULL or T.tsx == NULL or T.tx0 == NULL
+                or T.tx1 == NULL or vfirst == NULL or vlast == NULL or vmin == NULL
+                or lrow0 == NULL or lrow1 == NULL):
+            raise MemoryError("the projection kernel's tables")
+        # pass 1: the column terms of every micro-image, on its candidate columns
+        for l in prange(L, nogil=True, num_threads=nworkers, schedule="static"):
+            for k in range(K):
+                p = ps[l, k]
+                cx = centres[l, k, 0]
+                sig = aperture * p
+                sig2 = sig * sig
+                o = xoff[l, k]
+                j0 = jc0[l, k]
+                first = -1
+                last = -2
+                best = -1
+                bestv = INFINITY
+                for t in range(ncand[l, k]):
+                    du = sign * (xs[j0 + t] - cx) * p / mu_x  # Eq. 20 inverted
+                    du2 = du * du
+                    T.tdu2[o + t] = du2
+                    sx = pov_x + du
+                    T.tsx[o + t] = sx
+                    # outside the cell, or beyond 3 sigma whatever dv: never used
+                    if sx < -half_x or sx > half_x or du2 / sig2 > cut:
+                        continue
+                    if first < 0:
+                        first = t
+                    last = t
+                    if du2 < bestv:
+                        bestv = du2
+                        best = t
+                    fx = cx + sx - 0.5
+                    x0 = <idx>floor(fx)
+                    T.ta[o + t] = fx - x0
+                    T.tx1[o + t] = _imin(_imax(x0 + 1, bounds[0, l, k]), bounds[1, l, k])
+                    T.tx0[o + t] = _imin(_imax(x0, bounds[0, l, k]), bounds[1, l, k])
+                    T.twx[o + t] = exp(-0.5 * (du2 / sig2))  # x part of Eq. 26
+                KK = l * K + k
+                vfirst[KK] = first
+                vlast[KK] = last
+                vmin[KK] = best
+        # output rows reached by each row of micro-images
+        for l in range(L):
+            lrow0[l] = h
+            lrow1[l] = -1
+            for k in range(K):
+                if vfirst[l * K + k] >= 0 and ic0[l, k] <= ic1[l, k]:
+                    lrow0[l] = _imin(lrow0[l], ic0[l, k])
+                    lrow1[l] = _imax(lrow1[l], ic1[l, k])
+        nacc = C + 2 if want_var else C + 1
+        nb = (h + band_h - 1) // band_h
+        # the sums of one pixel lie one row stride apart: keep that stride (and its
+        # multiples) off multiples of 4 KiB, where loads falsely wait for stores
+        wpad = out.shape[1]
+        while True:
+            near = False
+            for cc in range(1, nacc):
+                off = (cc * wpad * 8) % 4096
+                near = near or off < 256 or off > 4096 - 256
+            if not near:
+                break
+            wpad += 1
+        nwork = _imax(1, _imin(nworkers, nb))
+        # one worker's buffers each, allocated here (with the GIL) and freed below
+        SS = <Scratch *>calloc(nwork, sizeof(Scratch))
+        if SS == NULL:
+            raise MemoryError("the projection kernel's band buffers")
+        for wk in range(nwork):
+            SS[wk].acc = <double *>calloc(band_h * nacc * wpad, sizeof(double))
+            SS[wk].hrow = <double *>malloc(C * maxrows * maxw * sizeof(double))
+            SS[wk].ri = <idx *>malloc(6 * band_h * sizeof(idx))
+            SS[wk].rb = <double *>malloc(3 * band_h * sizeof(double))
+            if SS[wk].acc == NULL or SS[wk].hrow == NULL or SS[wk].ri == NULL or SS[wk].rb == NULL:
+                raise MemoryError("the projection kernel's band buffers")
+            SS[wk].ry0 = SS[wk].ri + band_h
+            SS[wk].ry1 = SS[wk].ri + 2 * band_h
+            SS[wk].rjl = SS[wk].ri + 3 * band_h
+            SS[wk].rjr = SS[wk].ri + 4 * band_h
+            SS[wk].rwy = SS[wk].rb + band_h
+            SS[wk].rsy = SS[wk].rb + 2 * band_h
+        # pass 2: worker wk renders bands wk, wk + nwork, ... in its accumulation buffer
+        for wk in prange(nwork, nogil=True, num_threads=nwork, schedule="static"):
+            bi = wk
+            while bi < nb:
+                _blend_band(bi * band_h, _imin(h, (bi + 1) * band_h), image, centres, bounds,
+                            ps, ys, mu_y, half_y, pov_y, sign, aperture, jc0, xoff, ncand,
+                            ic0, ic1, lrow0, lrow1, T, vfirst, vlast, vmin, SS[wk], nacc, wpad,
+                            maxrows, maxw, out, wsum, var, want_var, gain, gain_step,
+                            gain_min, cut)
+                bi = bi + nwork
+    finally:
+        if SS != NULL:
+            for wk in range(nwork):
+                free(SS[wk].acc)
+                free(SS[wk].hrow)
+                free(SS[wk].ri)
+                free(SS[wk].rb)
+            free(SS)
+        free(T.tdu2)
+        free(T.twx)
+        free(T.ta)
+        free(T.tsx)
+        free(T.tx0)
+        free(T.tx1)
+        free(vfirst)
+        free(vlast)
+        free(vmin)
+        free(lrow0)
+        free(lrow1)
