@@ -29,47 +29,22 @@ Choices where the thesis is open (SPEC §5), tested in
 """
 from __future__ import annotations
 
-import numba
 import numpy as np
+
+from holo2d.patches import _disparity
 
 __all__ = ["inconsistent_series", "estimator", "disparity"]
 
 
-@numba.njit(cache=True)
-def _inconsistent_kernel(sim, out):  # pragma: no cover - compiled
-    N, Q = sim.shape
-    for n in range(N):
-        first = -1
-        last = -1
-        count = 0
-        peak = -1
-        best = -np.inf
-        for q in range(Q):
-            v = sim[n, q]
-            if v == v:                      # not NaN
-                if first < 0:
-                    first = q
-                last = q
-                count += 1
-                if v > best:
-                    best = v
-                    peak = q
-        out[n] = count < 3 or peak == first or peak == last
+def _compiled_dtype(sim: np.ndarray) -> np.ndarray:
+    """``sim`` C-contiguous in float32 or float64, the compiled kernels' types.
 
-
-@numba.njit(cache=True)
-def _mean_kernel(sim, keep, out):  # pragma: no cover - compiled
-    N, R, Q = sim.shape
-    for n in range(N):
-        for q in range(Q):
-            total = 0.0
-            count = 0
-            for r in range(R):
-                v = sim[n, r, q]
-                if keep[n, r] and v == v:
-                    total += v
-                    count += 1
-            out[n, q] = total / count if count > 0 else np.nan
+    Other floating types become float64 (float16 exactly; the kernels compare
+    and sum in float64 anyway).
+    """
+    if sim.dtype not in (np.float32, np.float64):
+        sim = sim.astype(np.float64)
+    return np.ascontiguousarray(sim)
 
 
 def inconsistent_series(sim: np.ndarray) -> np.ndarray:
@@ -96,9 +71,9 @@ def inconsistent_series(sim: np.ndarray) -> np.ndarray:
     sim = np.asarray(sim)
     if not np.issubdtype(sim.dtype, np.floating):
         sim = sim.astype(np.float64)
-    flat = np.ascontiguousarray(sim.reshape(-1, sim.shape[-1]))
+    flat = _compiled_dtype(sim.reshape(-1, sim.shape[-1]))
     out = np.empty(flat.shape[0], bool)
-    _inconsistent_kernel(flat, out)
+    _disparity.inconsistent(flat, out.view(np.uint8))
     return out.reshape(sim.shape[:-1])
 
 
@@ -131,7 +106,7 @@ def estimator(sim: np.ndarray, drop_inconsistent: bool = True) -> np.ndarray:
     if not np.issubdtype(sim.dtype, np.floating):
         sim = sim.astype(np.float64)
     *lead, R, Q = sim.shape
-    flat = np.ascontiguousarray(sim.reshape(-1, R, Q))
+    flat = _compiled_dtype(sim.reshape(-1, R, Q))
     if drop_inconsistent:
         keep = ~inconsistent_series(flat)
         # micro-images with no consistent series fall back to all valid ones
@@ -139,7 +114,7 @@ def estimator(sim: np.ndarray, drop_inconsistent: bool = True) -> np.ndarray:
     else:
         keep = np.ones(flat.shape[:2], bool)
     out = np.empty((flat.shape[0], Q), np.float64)
-    _mean_kernel(flat, keep, out)
+    _disparity.mean(flat, np.ascontiguousarray(keep).view(np.uint8), out)
     return out.reshape(tuple(lead) + (Q,))
 
 

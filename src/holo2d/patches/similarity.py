@@ -68,11 +68,11 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from holo2d.camera import LightField
 from holo2d.errors import InputError
+from holo2d.patches import _similarity
 
 __all__ = ["similarity_map", "scaled_template_sizes", "neighbours", "lookup_geometry",
            "LookupGeometry", "luminance", "ncc", "TEMPLATE_SIZES", "NEIGHBOURS", "FLAT_STD"]
@@ -355,299 +355,6 @@ def lookup_geometry(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> Look
                           search_box, template_box, line_axis, line_dir)
 
 
-#: no fast-math: reassociation made a freshly compiled kernel and its cached
-#: copy disagree in the last bits, which moved patch sizes (SPEC §6: same
-#: input, same output)
-_FASTMATH = False
-
-
-@numba.njit(cache=True)
-def _luma_box(data, l, k, weights, box, out):  # pragma: no cover - compiled
-    """Luma of micro-image (l, k) inside ``box`` (u_lo, v_lo, u_hi, v_hi) into ``out``."""
-    C = data.shape[4]
-    for v in range(box[1], box[3] + 1):
-        for u in range(box[0], box[2] + 1):
-            acc = 0.0
-            for c in range(C):
-                acc += weights[c] * data[l, k, v, u, c]
-            out[v - box[1], u - box[0]] = acc
-
-
-@numba.njit(cache=True)
-def _store(out, l, k, r, q, n, st, ss_t, s1, s2, flat_var):  # pragma: no cover - compiled
-    """Eq. 9 with Eq. 11's sigmas, ``(1/n) sum / (sigma_T sigma_S)``, from the sums."""
-    ss_s = s2 - s1 * s1 / n
-    if ss_s <= flat_var * (n - 1):
-        out[l, k, r, q] = 0.0
-    else:
-        out[l, k, r, q] = (n - 1) / n * st / math.sqrt(ss_t * ss_s)
-
-
-@numba.njit(cache=True, fastmath=_FASTMATH)
-def _template_stats(tbuf, template, r, tu, tv):  # pragma: no cover - compiled
-    """Mean (Eq. 10) and sum of squared deviations (Eq. 11) of template ``r``."""
-    u0 = template[r, 0] - tu
-    v0 = template[r, 1] - tv
-    p = template[r, 2]
-    n = p * p
-    mean = 0.0
-    for j in range(p):
-        for i in range(p):
-            mean += tbuf[v0 + j, u0 + i]
-    mean /= n
-    ss = 0.0
-    for j in range(p):
-        for i in range(p):
-            d = tbuf[v0 + j, u0 + i] - mean
-            ss += d * d
-    return mean, ss
-
-
-@numba.njit(cache=True, fastmath=_FASTMATH)
-def _integral(buf, hh, ww, i1, i2):  # pragma: no cover - compiled
-    """Integral images of ``buf[:hh, :ww]`` and of its squares (row/column 0 stay 0)."""
-    for y in range(hh):
-        row1 = 0.0
-        row2 = 0.0
-        for x in range(ww):
-            val = np.float64(buf[y, x])
-            row1 += val
-            row2 += val * val
-            i1[y + 1, x + 1] = i1[y, x + 1] + row1
-            i2[y + 1, x + 1] = i2[y, x + 1] + row2
-
-
-@numba.njit(cache=True, fastmath=_FASTMATH)
-def _general_lookups(data, weights, l, k, ln, kn, r_lo, n_sizes, template, shift_int, shift_frac,
-                     valid, box, tbuf, tu, tv, tmean, tss, nbuf, i1, i2, zt, flat_var,
-                     out):  # pragma: no cover - compiled
-    """The lookups of one neighbour, any displacement (bilinear where it is fractional)."""
-    Q = valid.shape[1]
-    _luma_box(data, ln, kn, weights, box, nbuf)
-    _integral(nbuf, box[3] - box[1] + 1, box[2] - box[0] + 1, i1, i2)
-    for s in range(n_sizes):
-        r = r_lo + s
-        u0 = template[r, 0]
-        v0 = template[r, 1]
-        p = template[r, 2]
-        n = p * p
-        mean = tmean[s]
-        ss_t = tss[s]
-        if ss_t <= flat_var * (n - 1):
-            continue
-        for j in range(p):
-            for i in range(p):
-                zt[j, i] = tbuf[v0 - tv + j, u0 - tu + i] - mean
-        for q in range(Q):
-            if not valid[r, q]:
-                continue
-            su = u0 + shift_int[r, q, 0] - box[0]
-            sv = v0 + shift_int[r, q, 1] - box[1]
-            fu = shift_frac[r, q, 0]
-            fv = shift_frac[r, q, 1]
-            st = 0.0
-            if fu == 0.0 and fv == 0.0:
-                for j in range(p):
-                    for i in range(p):
-                        st += zt[j, i] * nbuf[sv + j, su + i]
-                s1 = i1[sv + p, su + p] - i1[sv, su + p] - i1[sv + p, su] + i1[sv, su]
-                s2 = i2[sv + p, su + p] - i2[sv, su + p] - i2[sv + p, su] + i2[sv, su]
-            else:
-                du = 1 if fu > 0.0 else 0
-                dv = 1 if fv > 0.0 else 0
-                w00 = (1.0 - fu) * (1.0 - fv)
-                w01 = fu * (1.0 - fv)
-                w10 = (1.0 - fu) * fv
-                w11 = fu * fv
-                s1 = 0.0
-                s2 = 0.0
-                for j in range(p):
-                    for i in range(p):
-                        x = (w00 * nbuf[sv + j, su + i] + w01 * nbuf[sv + j, su + i + du]
-                             + w10 * nbuf[sv + j + dv, su + i]
-                             + w11 * nbuf[sv + j + dv, su + i + du])
-                        s1 += x
-                        s2 += x * x
-                        st += zt[j, i] * x
-            _store(out, l, k, r, q, n, st, ss_t, s1, s2, flat_var)
-
-
-@numba.njit(cache=True, fastmath=_FASTMATH)
-def _line_lookups(data, weights, l, k, ln, kn, r_lo, n_sizes, template, valid, box, axis,
-                  direction, line, i1, i2, tref, tmean, tss, acc, ring_of, qreach, flat_var,
-                  out):  # pragma: no cover - compiled
-    """The lookups of one neighbour whose searches run along one axis by whole samples.
-
-    The neighbour's search box is copied so that the search always runs along
-    the rows of ``line`` toward increasing index (transposed for a vertical
-    search, mirrored for a negative one), and the concentric templates share
-    their products: ``acc[s, q]`` sums ``(T - mean_ref) S(. + q)`` over the
-    ring of samples that belong to size ``s`` and not to the smaller ones, for
-    every ``q`` the sizes containing the ring reach (``qreach[s]``).  A
-    template's sum is then the sum of its rings, made zero-mean with the
-    window sum of ``S`` (integral images):
-    ``sum (T - mean_p) S = sum (T - mean_ref) S - (mean_p - mean_ref) sum S``.
-    """
-    Q = valid.shape[1]
-    C = data.shape[4]
-    bu0, bv0, bu1, bv1 = box[0], box[1], box[2], box[3]
-    if axis == 0:
-        nc, na = bv1 - bv0 + 1, bu1 - bu0 + 1
-    else:
-        nc, na = bu1 - bu0 + 1, bv1 - bv0 + 1
-    # line[c, x] <- luma[v, u]: one affine index map, no branch in the loop
-    ldc = line.shape[1]
-    if axis == 0:
-        step_v, step_u = ldc, direction
-    else:
-        step_v, step_u = direction, ldc
-    off = 0 if direction > 0 else na - 1
-    flat = line.reshape(-1)
-    for v in range(bv0, bv1 + 1):
-        row = off + (v - bv0) * step_v
-        if C == 1:
-            for u in range(bu0, bu1 + 1):
-                flat[row + (u - bu0) * step_u] = data[ln, kn, v, u, 0]
-        else:
-            for u in range(bu0, bu1 + 1):
-                val = 0.0
-                for ch in range(C):
-                    val += weights[ch] * data[ln, kn, v, u, ch]
-                flat[row + (u - bu0) * step_u] = val
-    _integral(line, nc, na, i1, i2)
-    c_lo = bv0 if axis == 0 else bu0
-    a_lo = bu0 if axis == 0 else bv0
-    a_hi = bu1 if axis == 0 else bv1
-    rb = r_lo + n_sizes - 1
-    u0 = template[rb, 0]
-    v0 = template[rb, 1]
-    P = template[rb, 2]
-    h = (P - 1) // 2
-    ref_mean = tmean[n_sizes - 1]
-    for s in range(n_sizes):
-        for q in range(Q):
-            acc[s, q] = 0.0
-    for j in range(P):
-        for i in range(P):
-            s = ring_of[max(abs(j - h), abs(i - h))]
-            qm = qreach[s]
-            if axis == 0:
-                c = v0 + j - c_lo
-                al = u0 + i
-            else:
-                c = u0 + i - c_lo
-                al = v0 + j
-            base = al - a_lo if direction > 0 else a_hi - al
-            t = tref[j, i]
-            arow = acc[s]
-            lrow = line[c, base:base + qm]
-            for q in range(qm):
-                arow[q] += t * lrow[q]
-    for s in range(n_sizes):
-        r = r_lo + s
-        p = template[r, 2]
-        n = p * p
-        ss_t = tss[s]
-        if ss_t <= flat_var * (n - 1):
-            continue
-        if axis == 0:
-            c0 = template[r, 1] - c_lo
-            a0 = template[r, 0]
-        else:
-            c0 = template[r, 0] - c_lo
-            a0 = template[r, 1]
-        x_start = a0 - a_lo if direction > 0 else a_hi - (a0 + p - 1)
-        dm = tmean[s] - ref_mean
-        for q in range(Q):
-            if not valid[r, q]:
-                continue
-            st = 0.0
-            for z in range(s + 1):
-                st += acc[z, q]
-            x0 = x_start + q
-            s1 = i1[c0 + p, x0 + p] - i1[c0, x0 + p] - i1[c0 + p, x0] + i1[c0, x0]
-            s2 = i2[c0 + p, x0 + p] - i2[c0, x0 + p] - i2[c0 + p, x0] + i2[c0, x0]
-            _store(out, l, k, r, q, n, st - dm * s1, ss_t, s1, s2, flat_var)
-
-
-@numba.njit(parallel=True, cache=True)
-def _similarity_kernel(data, weights, nbr, template, shift_int, shift_frac, valid, n_sizes,
-                       search_box, template_box, line_axis, line_dir, flat_var,
-                       out):  # pragma: no cover - compiled
-    L, K = data.shape[0], data.shape[1]
-    R, Q = valid.shape
-    pmax = 0
-    for r in range(R):
-        pmax = max(pmax, template[r, 2])
-    side = 1
-    for a in range(4):
-        side = max(side, search_box[a, 3] - search_box[a, 1] + 1,
-                   search_box[a, 2] - search_box[a, 0] + 1)
-    th = template_box[3] - template_box[1] + 1
-    tw = template_box[2] - template_box[0] + 1
-    tu = template_box[0]
-    tv = template_box[1]
-    # ring of a sample by its Chebyshev distance from the (concentric) centre
-    ring_of = np.zeros(pmax // 2 + 1, np.int64)
-    for d in range(pmax // 2 + 1):
-        s = n_sizes - 1
-        for z in range(n_sizes - 1, -1, -1):
-            if (template[z, 2] - 1) // 2 >= d:
-                s = z
-        ring_of[d] = s
-    # how far (q) the samples of each ring are needed, per neighbour
-    qreach = np.zeros((4, n_sizes), np.int64)
-    for a in range(4):
-        for s in range(n_sizes):
-            for q in range(Q):
-                if valid[n_sizes * a + s, q]:
-                    qreach[a, s] = q + 1
-        for s in range(n_sizes - 2, -1, -1):
-            qreach[a, s] = max(qreach[a, s], qreach[a, s + 1])
-    rb = n_sizes - 1
-    # buffers are allocated once per chunk of micro-images (not per micro-image)
-    n_chunks = min(L * K, 256)
-    for chunk in numba.prange(n_chunks):
-        tbuf = np.empty((th, tw), np.float64)
-        nbuf = np.empty((side, side), np.float64)
-        line = np.empty((side, side), np.float32)
-        i1 = np.zeros((side + 1, side + 1), np.float64)      # row and column 0 stay 0
-        i2 = np.zeros((side + 1, side + 1), np.float64)
-        zt = np.empty((pmax, pmax), np.float64)
-        tref = np.empty((pmax, pmax), np.float32)
-        acc = np.empty((n_sizes, Q), np.float32)
-        tmean = np.empty(n_sizes, np.float64)
-        tss = np.empty(n_sizes, np.float64)
-        for m in range(chunk * (L * K) // n_chunks, (chunk + 1) * (L * K) // n_chunks):
-            l = m // K
-            k = m - l * K
-            for r in range(R):
-                for q in range(Q):
-                    out[l, k, r, q] = np.nan
-            # the templates (the same for the four neighbours): Eq. 10-11 statistics
-            _luma_box(data, l, k, weights, template_box, tbuf)
-            for s in range(n_sizes):
-                tmean[s], tss[s] = _template_stats(tbuf, template, s, tu, tv)
-            P = template[rb, 2]
-            for j in range(P):
-                for i in range(P):
-                    tref[j, i] = tbuf[template[rb, 1] - tv + j, template[rb, 0] - tu + i] - tmean[rb]
-            for a in range(4):
-                ln = nbr[l, k, a, 0]
-                kn = nbr[l, k, a, 1]
-                if ln < 0:
-                    continue
-                r_lo = n_sizes * a
-                if line_axis[a] >= 0:
-                    _line_lookups(data, weights, l, k, ln, kn, r_lo, n_sizes, template, valid,
-                                  search_box[a], line_axis[a], line_dir[a], line, i1, i2, tref,
-                                  tmean, tss, acc, ring_of, qreach[a], flat_var, out)
-                else:
-                    _general_lookups(data, weights, l, k, ln, kn, r_lo, n_sizes, template,
-                                     shift_int, shift_frac, valid, search_box[a], tbuf, tu, tv,
-                                     tmean, tss, nbuf, i1, i2, zt, flat_var, out)
-
-
 def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> np.ndarray:
     """The similarity map ``Sim(k, l, r, q)`` of thesis Eq. 12 (§4.2.2.1).
 
@@ -678,7 +385,8 @@ def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> np.nd
     -----
     The module docstring lists the choices made where the thesis is open.
 
-    Compiled with numba (``cache=True``), parallel over micro-images; the
+    Compiled (Cython with OpenMP, ``holo2d.patches._similarity``), parallel
+    over micro-images, the same numbers for any thread count; the
     luma is computed on the fly, only inside the boxes the lookups read.
     Where a neighbour's searches run along u or v by whole samples (square
     and unrotated grids; the left/right neighbours of a hexagonal one) the
@@ -705,7 +413,11 @@ def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> np.nd
     nbr = neighbours(lf)
     L, K = lf.grid_shape
     out = np.empty((L, K) + geo.valid.shape, np.float32)
-    _similarity_kernel(data, weights, nbr, geo.template, geo.shift_int, geo.shift_frac,
-                       geo.valid, len(geo.sizes), geo.search_box, geo.template_box,
-                       geo.line_axis, geo.line_dir, FLAT_STD ** 2, out)
+    c = np.ascontiguousarray
+    _similarity.similarity(c(data), c(weights, np.float64), c(nbr, np.int32),
+                           c(geo.template, np.int64), c(geo.shift_int, np.int64),
+                           c(geo.shift_frac, np.float64), c(geo.valid).view(np.uint8),
+                           len(geo.sizes), c(geo.search_box, np.int64),
+                           c(geo.template_box, np.int64), c(geo.line_axis, np.int64),
+                           c(geo.line_dir, np.int64), FLAT_STD ** 2, out)
     return out
