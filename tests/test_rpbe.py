@@ -191,3 +191,13 @@ def test_the_method_module_table_matches_the_registry():
     assert set(names) == set(methods.MODULE_OF)
     for name in names:
         assert methods.REGISTRY[name].func.__module__ == methods.MODULE_OF[name], name
+
+
+def test_streaming_the_depth_edges_in_bands_changes_no_value(monkeypatch):
+    from holo2d.render import rpbe as module
+    s, lf = scene("three_planes")
+    res = rpbe(lf, return_intermediates=True)
+    assert res.on_edge.any()  # the band loop runs
+    monkeypatch.setattr(module, "_BAND_VALUES", 1)
+    monkeypatch.setattr(module, "_BAND_MIN", 7)  # bands of 7 rows, the last one shorter
+    np.testing.assert_array_equal(rpbe(lf), res.image)

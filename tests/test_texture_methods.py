@@ -210,3 +210,20 @@ def test_scatter_does_not_depend_on_the_thread_count(monkeypatch, serial_pairs):
         np.testing.assert_array_equal(x, y)
     ref = project_blend_reference(lf, ps, out_height=170)
     assert np.abs(many[0] - ref).max() <= 1e-5
+
+
+def test_a_band_of_rows_is_those_rows_of_the_whole_render():
+    lf = light_field(_raw((180, 240, 3), seed=12), Camera(pitch_x=12, grid="hex"))
+    rng = np.random.default_rng(13)
+    ps = rng.uniform(2, 8, lf.grid_shape)
+    mask = rng.random(lf.grid_shape) < 0.5
+    kw = dict(out_height=170, return_weights=True, return_variance=True, micro_images=mask,
+              lens_gain=(np.linspace(1.0, 0.2, 30), 0.25, 0.3))
+    whole = project_blend(lf, ps, **kw)
+    for rows in ((0, 1), (0, 64), (37, 101), (150, 170)):
+        band = project_blend(lf, ps, rows=rows, **kw)
+        for x, y in zip(band, whole):
+            np.testing.assert_array_equal(x, y[rows[0]:rows[1]])
+    for bad in ((-1, 5), (5, 5), (0, 171)):
+        with pytest.raises(InputError, match="not a band"):
+            project_blend(lf, ps, rows=bad, out_height=170)

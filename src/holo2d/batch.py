@@ -525,7 +525,7 @@ def run_task(job: BatchJob, settings: Settings, settings_json: dict, out: str,
         record.update(size=size, mtime_ns=mtime, key=key)
         if job.expect == key and job.expect is not None:
             return dict(record, status="skipped", outputs=None)   # the client keeps the rest
-        with _one_numba_thread():
+        with _one_thread():
             written, cam = _extract(job, settings)
         record.update(status="done", error=None, camera=cam.to_dict(),
                       camera_source=_camera_source(job, settings),
@@ -554,19 +554,27 @@ def _camera_source(job: BatchJob, s: Settings) -> str:
 
 
 @contextlib.contextmanager
-def _one_numba_thread():
-    """One numba thread for this task: a worker's parallelism is its tasks (its nthreads).
+def _one_thread():
+    """One kernel thread for this task: a worker's parallelism is its tasks (its nthreads).
 
-    numba's thread count is per thread; it is restored afterwards.  The output
-    does not depend on it (:mod:`holo2d.render.projection`).
+    Both thread counts are per Python thread and restored afterwards: the
+    compiled core's (:mod:`holo2d.threads`) and, when a method has loaded it,
+    numba's.  The output does not depend on either (:mod:`holo2d.render.projection`).
     """
-    import numba
-    before = numba.get_num_threads()
-    numba.set_num_threads(1)
+    import sys
+
+    from holo2d import threads
+
+    numba = sys.modules.get("numba")
+    before = numba.get_num_threads() if numba is not None else None
+    if numba is not None:
+        numba.set_num_threads(1)
     try:
-        yield
+        with threads.limited(1):
+            yield
     finally:
-        numba.set_num_threads(before)
+        if numba is not None:
+            numba.set_num_threads(before)
 
 
 def _worker_name() -> str | None:

@@ -158,7 +158,7 @@ def _gain_by_r2(table, step, gmin):
 
 
 def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=False,
-            lens_gain=None, include=None):
+            lens_gain=None, include=None, rows=None):
     """Run a kernel on checked inputs; ``(out (h', w', C), wsum, var)``.
 
     ``gather=False`` (one patch size per micro-image, ``ps``) runs
@@ -166,16 +166,20 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
     runs the per-output-pixel gather (``_gather.blend_gather``), needed for ``ps_pix`` (a non-empty
     ``(h', w')`` array) and kept as the scatter's independent check and
     benchmark baseline on ``ps`` alone (``ps_pix`` of shape ``(0, 0)``).
+    ``rows = (r0, r1)`` (scatter only): output rows ``r0 <= i < r1`` of the
+    ``shape`` render, the same numbers as those rows of the whole one.
     """
     xs, ys = output_grid(lf, shape)
+    r0, r1 = (0, shape[0]) if rows is None else rows
     image = lf.image if lf.image.ndim == 3 else lf.image[..., None]
     mu_x, mu_y = (float(m) for m in lf.camera.mu)
     ox, oy = (float(o) for o in patch_centre_offset(lf, pov))
     sign = -1.0 if lf.camera.inverted else 1.0
     C = image.shape[-1]
-    out = np.zeros(tuple(shape) + (C,), np.float32)
-    wsum = np.zeros(shape, np.float32)
-    var = np.zeros(shape if want_var else (0, 0), np.float32)
+    band = (r1 - r0, shape[1])
+    out = np.zeros(band + (C,), np.float32)
+    wsum = np.zeros(band, np.float32)
+    var = np.zeros(band if want_var else (0, 0), np.float32)
     centres = np.ascontiguousarray(lf.centres)
     bounds = np.ascontiguousarray(lf.bounds)
     half_x, half_y = lf.camera.pitch_x / 2, lf.camera.pitch_y / 2
@@ -203,6 +207,9 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
     if include is not None:  # the other micro-images reach no output pixel
         ncand = np.where(include, ncand, 0)
     xoff = (np.cumsum(ncand.ravel()) - ncand.ravel()).reshape(ncand.shape)
+    if rows is not None:  # the band's rows only; a micro-image off the band gets none
+        ys = ys[r0:r1]
+        ic0, ic1 = np.maximum(ic0 - r0, 0), np.minimum(ic1 - r0, r1 - r0 - 1)
     jc0, ncand, xoff, ic0, ic1 = (np.ascontiguousarray(a, np.int64) for a in (jc0, ncand, xoff, ic0, ic1))
     # bands of output rows whose sums (float64, C + 1 or C + 2 per pixel) stay in a core's
     # L2 cache (~0.75 MiB); the result depends on neither this nor the thread count
@@ -222,7 +229,7 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
 def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
                   aperture: float = 1.0, return_weights: bool = False,
                   pixel_patch_size=None, return_variance: bool = False, lens_gain=None,
-                  micro_images=None):
+                  micro_images=None, rows=None):
     """Render the X plane by integral projection and Gaussian blending.
 
     Implements thesis Eq. 19-28 (with SPEC §3's reading of Eq. 19-20).
@@ -265,6 +272,11 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         Blend only these micro-images (default all): a partial blend, whose
         weighted sums add to another's (RPBe's depth edges, docs/rpbe.md
         R6).  One patch size per micro-image only.
+    rows : (int, int), optional
+        Render output rows ``r0 <= i < r1`` only (of the ``out_height``
+        render): the same numbers as those rows of the whole image, in a
+        fraction of its memory, for renders streamed band by band.  One
+        patch size per micro-image only.
 
     Returns
     -------
@@ -298,6 +310,13 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         ps = _patch_array(lf, patch_size)
     if (lens_gain is not None or micro_images is not None) and pixel_patch_size is not None:
         raise InputError("lens_gain and micro_images need one patch size per micro-image")
+    if rows is not None:
+        if pixel_patch_size is not None:
+            raise InputError("rows needs one patch size per micro-image")
+        r0, r1 = (int(r) for r in rows)
+        if not 0 <= r0 < r1 <= shape[0]:
+            raise InputError(f"rows {rows} are not a band of the {shape[0]} output rows")
+        rows = (r0, r1)
     if micro_images is not None:
         micro_images = np.asarray(micro_images, bool)
         if micro_images.shape != lf.grid_shape:
@@ -308,7 +327,7 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         lens_gain = (np.ascontiguousarray(table, np.float64), float(step), float(gmin))
     out, wsum, var = _render(lf, ps, ps_pix, pov, shape, aperture, return_variance,
                              gather=pixel_patch_size is not None, lens_gain=lens_gain,
-                             include=micro_images)
+                             include=micro_images, rows=rows)
     result = out[..., 0] if lf.image.ndim == 2 else out
     if not (return_weights or return_variance):
         return result

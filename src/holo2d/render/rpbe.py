@@ -63,6 +63,9 @@ EDGE = 1.0
 FLAT_GAIN = 0.98
 #: smallest micro-image (samples across) the NCC search can work in
 MIN_SAMPLES = 8
+#: values per partial blend in one band of output rows (R6's streaming; 16 MiB of float32)
+_BAND_VALUES = 1 << 22
+_BAND_MIN = 64
 
 
 @dataclass(frozen=True, eq=False)
@@ -299,7 +302,7 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
     """
     from holo2d.aperture import radial_gain
     from holo2d.patches import disparity, estimator, optimise_patch_sizes, similarity_map
-    from holo2d.render.projection import project_blend
+    from holo2d.render.projection import output_shape, project_blend
 
     pov = (float(pov[0]), float(pov[1]))
     if min(lf.samples) < MIN_SAMPLES and patch_map is None:
@@ -338,24 +341,31 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
             gain = None
     lo, hi, on_edge = edge_patch_maps(ps) if edges else (ps, ps, np.zeros(ps.shape, bool))
 
-    def blend(pm, which=None):
+    def blend(pm, which=None, rows=None, sums=True):
         return project_blend(lf, pm, pov=pov, out_height=out_height, aperture=spread,
-                             lens_gain=gain, return_weights=True, return_variance=True,
-                             micro_images=which)
+                             lens_gain=gain, return_weights=sums, return_variance=sums,
+                             micro_images=which, rows=rows)
 
     if not on_edge.any():
-        image = blend(ps)[0]
+        image = blend(ps, sums=False)
     else:
         # the micro-images off the edges once, those on them at both sizes: the
-        # weighted sums of partial blends add up (a third of two whole blends)
-        parts = [blend(ps, ~on_edge), blend(lo, on_edge), blend(hi, on_edge)]
-        gray = parts[0][0].ndim == 2
-        args = []
-        for img, w, var in parts:
-            args += [img[..., None] if gray else img, w, var]
-        out = np.empty_like(args[0])
-        _rpbe.merge_choose(*args, out, threads.num_threads())
-        image = out[..., 0] if gray else out
+        # weighted sums of partial blends add up (a third of two whole blends);
+        # streamed in bands of output rows, so that the three partial blends never
+        # exist whole (the same numbers: a band is the same rows of a whole render)
+        h, w = output_shape(lf, out_height)
+        C = lf.channels
+        image = np.empty((h, w, C), np.float32)
+        step = max(_BAND_MIN, _BAND_VALUES // max(1, w * C))
+        for r0 in range(0, h, step):
+            rows = (r0, min(h, r0 + step))
+            args = []
+            for pm, which in ((ps, ~on_edge), (lo, on_edge), (hi, on_edge)):
+                img, wt, var = blend(pm, which, rows)
+                args += [img[..., None] if img.ndim == 2 else img, wt, var]
+            _rpbe.merge_choose(*args, image[rows[0]:rows[1]], threads.num_threads())
+        if C == 1:
+            image = image[..., 0]
     # the lens-gain correction (R4) may lift a sample a hair above full scale
     np.clip(image, 0.0, 1.0, out=image)
     if not return_intermediates:

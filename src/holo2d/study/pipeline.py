@@ -658,9 +658,12 @@ def _json_default(value):
 
 
 def _worker_init(threads, level):
-    """Set up a worker process: the parent's log level, a share of numba's threads."""
+    """Set up a worker process: the parent's log level, a share of the kernels' threads."""
     logging.basicConfig(format="holo2d: %(message)s")
     logging.getLogger("holo2d").setLevel(level)
+    from holo2d import threads as kernel_threads
+
+    kernel_threads.set_num_threads(max(1, int(threads)))
     try:
         import numba
         numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
