@@ -23,10 +23,18 @@ from holo2d.errors import InputError
 READ_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
 WRITE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp")
 #: zlib settings of written PNGs: level 4 with the run-length strategy (Z_RLE, after
-#: PNG's adaptive row filters) encodes 2-6x faster than the default level 6 and gives
+#: PNG's row filters) encodes 2-6x faster than the default level 6 and gives
 #: smaller files on every image measured (docs/benchmarks.md, "Whole command and video").
 PNG_LEVEL = 4
 PNG_STRATEGY = 3
+#: the PNG row filter: Paeth on every row (libpng's PNG_FILTER_PAETH) instead of the
+#: adaptive choice among all five, which tries each on every row: 35-45 % faster
+#: encoding; files within 2 % of the adaptive ones' size (a 6008x3996 8-bit output:
+#: +1 byte of 13.75 MB; 16-bit raws: -0.1 % to +2 %)
+PNG_FILTER = 128
+#: elements converted per step by :func:`to_float` and :func:`quantise` (their float
+#: temporaries stay this small)
+CHUNK = 1 << 20
 
 __all__ = ["read_image", "write_image", "read_sequence", "sequence_paths",
            "atomic_write", "atomic_path", "check_output_path", "tagged_path", "refuse_existing", "check_new", "to_float", "read_text",
@@ -37,8 +45,8 @@ def to_float(array) -> np.ndarray:
     """Convert an integer or float image to ``float32`` in [0, 1], alpha dropped.
 
     Integers are divided by their type's maximum (255 for 8-bit, 65535 for
-    16-bit).  Floats are kept as they are (clipped to [0, 1]); NaN or infinite
-    values are refused.
+    16-bit), in one pass with no float temporary.  Floats are kept as they are
+    (clipped to [0, 1], in a new array); NaN or infinite values are refused.
     """
     a = np.asarray(array)
     if a.ndim == 3 and a.shape[2] in (2, 4):  # gray+alpha, RGBA
@@ -52,23 +60,74 @@ def to_float(array) -> np.ndarray:
     if a.dtype == bool:
         return a.astype(np.float32)
     if np.issubdtype(a.dtype, np.integer):
-        return (a.astype(np.float32) / np.float32(np.iinfo(a.dtype).max))
-    a = a.astype(np.float32, copy=False)
-    if not np.isfinite(a).all():
+        return np.divide(a, np.float32(np.iinfo(a.dtype).max), dtype=np.float32)
+    lo, hi = a.min(), a.max()      # NaN propagates to both, an infinity to one
+    if not (np.isfinite(lo) and np.isfinite(hi)):
         raise InputError("image contains NaN or infinite values; replace them before extraction")
+    if a.dtype != np.float32:
+        out = a.astype(np.float32)   # a new array: clipped in place
+        return np.clip(out, 0.0, 1.0, out=out) if lo < 0 or hi > 1 else out
     return np.clip(a, 0.0, 1.0)
 
 
-def _decode(path: Path) -> np.ndarray:
+def _png_header(data: bytes):
+    """``(width, height, bit depth, colour type, interlace)`` of PNG bytes, or None."""
+    if data[:8] != b"\x89PNG\r\n\x1a\n" or data[12:16] != b"IHDR" or len(data) < 29:
+        return None
+    return (int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big"),
+            data[24], data[25], data[28])
+
+
+def _png_to_float(data: bytes, header) -> np.ndarray | None:
+    """Decode a gray or RGB 8/16-bit PNG straight into its ``float32`` image, or None.
+
+    The same values as ``to_float(imagecodecs.png_decode(data))`` without the
+    integer image beside the float one: the integers are decoded into the
+    last bytes of the float buffer and divided, a chunk at a time from the
+    front, into its first bytes.  Element ``i`` of ``n`` lands at byte
+    ``4 i``, below the bytes ``(4 - b) n + b j``, ``j > i``, of the integers
+    still to read (``b`` bytes each), so a chunk, copied first, never
+    overwrites one.  Other PNGs (palette, alpha, under 8 bits): None.
+    """
+    import imagecodecs
+    w, h, depth, colour, _ = header
+    if depth not in (8, 16) or colour not in (0, 2):
+        return None
+    shape = (h, w, 3) if colour == 2 else (h, w)
+    itype = np.uint8 if depth == 8 else np.uint16
+    out = np.empty(shape, np.float32)
+    n = out.size
+    flat = out.reshape(-1)
+    ints = flat.view(itype)[(4 // np.dtype(itype).itemsize - 1) * n:]
+    try:
+        raw = imagecodecs.png_decode(data, out=ints.reshape(shape))
+    except Exception:      # another layout (a tRNS chunk, ...) or corrupt: the caller decodes
+        return None
+    if not np.shares_memory(raw, out) or raw.shape != shape or raw.dtype != itype:
+        return None
+    top = np.float32(np.iinfo(itype).max)
+    for i in range(0, n, CHUNK):
+        j = min(n, i + CHUNK)
+        np.divide(ints[i:j].copy(), top, out=flat[i:j], dtype=np.float32)
+    return out
+
+
+def _decode(path: Path, as_float: bool = False) -> np.ndarray:
+    """The file's pixels: its integers, or (``as_float``, gray or RGB 8/16-bit PNGs
+    only) already the ``float32`` image of :func:`to_float`."""
     suffix = path.suffix.lower()
     if suffix == ".png":
         import imagecodecs
         data = path.read_bytes()
-        if data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR":
-            w = int.from_bytes(data[16:20], "big")
-            h = int.from_bytes(data[20:24], "big")
+        header = _png_header(data)
+        if header is not None:
+            w, h = header[:2]
             if w == 0 or h == 0:
                 raise InputError(f"cannot use '{path}': image is empty ({w}x{h} px)")
+            if as_float:
+                image = _png_to_float(data, header)
+                if image is not None:
+                    return image
         return imagecodecs.png_decode(data)
     if suffix in (".tif", ".tiff"):
         import tifffile
@@ -118,13 +177,15 @@ def read_image(path) -> np.ndarray:
     if path.stat().st_size == 0:
         raise InputError(f"cannot read '{path}': the file is empty")
     try:
-        raw = _decode(path)
+        raw = _decode(path, as_float=True)
     except InputError:
         raise
     except Exception:  # decoders raise many types for corrupt data
         raise InputError(f"cannot read '{path}': not a valid or complete "
                          f"{path.suffix.lstrip('.').upper()} image; "
                          "re-export or re-download the file") from None
+    if raw.dtype == np.float32 and path.suffix.lower() == ".png":
+        return raw                 # converted while decoding (:func:`_png_to_float`)
     try:
         return to_float(raw)
     except InputError as exc:
@@ -232,21 +293,30 @@ def atomic_write(path, data: bytes) -> None:
 def quantise(image: np.ndarray, bits: int) -> np.ndarray:
     """Round a [0, 1] image to 8- or 16-bit levels (values outside are clipped).
 
-    The arithmetic runs in place on one float32 copy: exact for every level of
-    either depth (a level ``v`` read back as ``v / top`` returns to ``v``).
+    ``q = rint(clip(top * v, 0, top))`` in ``float32``, ``top`` = 255 or
+    65535: exact for every level of either depth (a level ``q`` read back as
+    ``q / top`` returns to ``q``).  The arithmetic runs on :data:`CHUNK`
+    elements at a time, so no full-size float temporary is made.
     """
     a = np.asarray(image)
     if np.issubdtype(a.dtype, np.integer):
         if bits == 8 and a.dtype == np.uint8 or bits == 16 and a.dtype == np.uint16:
             return a
         a = to_float(a)
-    top = 255 if bits == 8 else 65535
-    scaled = np.multiply(a, np.float32(top), dtype=np.float32)
-    if not np.isfinite(scaled).all():
-        raise InputError("cannot write an image with NaN or infinite values")
-    np.clip(scaled, 0.0, top, out=scaled)
-    np.rint(scaled, out=scaled)
-    return scaled.astype(np.uint8 if bits == 8 else np.uint16)
+    top = np.float32(255 if bits == 8 else 65535)
+    out = np.empty(a.shape, np.uint8 if bits == 8 else np.uint16)
+    blocks = [Ellipsis]
+    if a.ndim >= 2 and a.size:           # blocks of whole rows, about CHUNK elements each
+        rows = max(1, CHUNK // (a.size // a.shape[0]))
+        blocks = [(slice(r, r + rows),) for r in range(0, a.shape[0], rows)]
+    for block in blocks:
+        scaled = np.multiply(a[block], top, dtype=np.float32)
+        if not np.isfinite(scaled).all():
+            raise InputError("cannot write an image with NaN or infinite values")
+        np.clip(scaled, 0.0, top, out=scaled)
+        np.rint(scaled, out=scaled)
+        out[block] = scaled
+    return out
 
 
 def encode_image(image, suffix: str, bits: int = 8) -> bytes:
@@ -259,7 +329,8 @@ def encode_image(image, suffix: str, bits: int = 8) -> bytes:
     q = quantise(image, bits)
     if suffix == ".png":
         import imagecodecs
-        return imagecodecs.png_encode(q, level=PNG_LEVEL, strategy=PNG_STRATEGY)
+        return imagecodecs.png_encode(q, level=PNG_LEVEL, strategy=PNG_STRATEGY,
+                                      filter=PNG_FILTER)
     if suffix in (".tif", ".tiff"):
         import io as _io
         import tifffile

@@ -9,7 +9,7 @@ from holo2d.camera import Camera
 from holo2d.errors import InputError
 
 __all__ = ["crop", "rotate180", "preprocess", "complete_window", "white_point", "exposure_gain",
-           "WHITE_PERCENTILE", "DIM"]
+           "linear_percentile", "WHITE_PERCENTILE", "WHITE_SAMPLES", "DIM"]
 
 
 def crop(image: np.ndarray, window) -> np.ndarray:
@@ -86,25 +86,61 @@ WHITE_PERCENTILE = 99.9
 DIM = 0.5
 
 
+#: :func:`white_point` reads every ``size // WHITE_SAMPLES``-th value (at least this many)
+WHITE_SAMPLES = 4_000_000
+
+
+def linear_percentile(values: np.ndarray, percentile: float) -> float:
+    """``np.percentile(values, percentile)`` (its default, linear method), exactly.
+
+    The two order statistics around the virtual index ``(n - 1) q / 100``
+    come from one :func:`numpy.partition` and are interpolated as NumPy's
+    ``_lerp`` does (in the values' type), without the work ``np.percentile``
+    adds for the general case (a partition at four ranks, NaN checks).
+
+    Parameters
+    ----------
+    values : 1-D float array without NaN (it is not modified)
+    percentile : float in [0, 100]
+    """
+    v = np.asarray(values).reshape(-1)
+    n = v.size
+    index = (n - 1) * (percentile / 100)
+    lo = int(np.floor(index))
+    if index >= n - 1:
+        return float(v.max())
+    part = np.partition(v, [lo, lo + 1])
+    a, b = part[lo], part[lo + 1]
+    t = index - lo
+    diff = b - a
+    return float(a + diff * t if t < 0.5 else b - diff * (1 - t))
+
+
 def white_point(image: np.ndarray, percentile: float = WHITE_PERCENTILE) -> float:
     """The robust white point of a raw: a high percentile of its values (all channels).
 
-    The brightest 0.1 % (hot pixels, specular highlights) do not set it.
+    The brightest 0.1 % (hot pixels, specular highlights) do not set it.  It
+    is the percentile of an evenly strided subsample (every ``size //
+    WHITE_SAMPLES``-th value in memory order, about 4 million; all of a
+    smaller raw): deterministic, and as good as all the values for a
+    percentile.
     """
     a = np.asarray(image)
-    step = max(1, a.size // 4_000_000)      # a subsample is as good for a percentile
-    return float(np.percentile(a.reshape(-1)[::step], percentile))
+    step = max(1, a.size // WHITE_SAMPLES)
+    flat = a.reshape(-1)               # a view of a contiguous raw
+    return linear_percentile(flat[::step] if step > 1 else flat, percentile)
 
 
-def exposure_gain(image: np.ndarray, dim: float = DIM) -> float:
+def exposure_gain(image: np.ndarray, dim: float = DIM, white: float | None = None) -> float:
     """The gain that scales a dim raw to its white point; 1 for a raw that uses its range.
 
     ``g = 1 / white_point(image)`` when the white point is below ``dim`` of
     full scale (a 12-bit sensor in a 16-bit file, an under-exposed capture),
     else 1.  One gain serves every view and frame of a shot: compute it once
     (on the raw, or the first frame) and pass it to every extraction.
+    ``white``: the raw's :func:`white_point`, when the caller has it already.
     """
-    wp = white_point(image)
+    wp = white_point(image) if white is None else float(white)
     if wp <= 0.0 or wp >= dim:
         return 1.0
     return 1.0 / wp
