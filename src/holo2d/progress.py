@@ -16,10 +16,31 @@ def set_quiet(quiet: bool) -> None:
     _state["quiet"] = bool(quiet)
 
 
+class _Hidden:
+    """A bar that is not shown: the wrapped iterable, and ``update``/``close`` that do nothing."""
+
+    def __init__(self, iterable):
+        self._iterable = () if iterable is None else iterable
+
+    def __iter__(self):
+        return iter(self._iterable)
+
+    def update(self, n=1):
+        pass
+
+    def close(self):
+        pass
+
+
 def progress(iterable=None, *, total=None, desc=None, unit="it"):
-    """Wrap ``iterable`` in a progress bar on stderr when that is a terminal."""
-    disable = _state["quiet"] or not sys.stderr.isatty()
+    """Wrap ``iterable`` in a progress bar on stderr when that is a terminal.
+
+    Without a terminal (or with ``--quiet``) nothing is shown and tqdm is not
+    even imported (40 ms of a small extraction's start-up).
+    """
+    if _state["quiet"] or not sys.stderr.isatty():
+        return _Hidden(iterable)
     from tqdm import tqdm  # imported on use: a command without a bar does not pay for it
 
-    return tqdm(iterable, total=total, desc=desc, unit=unit, disable=disable,
-                file=sys.stderr, leave=False, dynamic_ncols=True)
+    return tqdm(iterable, total=total, desc=desc, unit=unit, file=sys.stderr, leave=False,
+                dynamic_ncols=True)
