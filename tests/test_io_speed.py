@@ -98,13 +98,17 @@ def test_white_point_and_gain_are_the_subsampled_percentile():
     rng = np.random.default_rng(8)
     raw = (rng.integers(0, 4096, (2000, 1500, 3)) / 65535).astype(np.float32)   # 12 bits
     step = raw.size // WHITE_SAMPLES
-    assert step > 1
-    wp = float(np.percentile(raw.reshape(-1)[::step], 99.9))
+    assert step == 9
+    wp = float(np.percentile(raw.reshape(-1)[::11], 99.9))    # 9, 10 share a factor with 6
     assert white_point(raw) == wp
     assert exposure_gain(raw) == exposure_gain(raw, white=wp) == 1.0 / wp
-    small = raw[:100]
+    small = raw[:100, :500]
     assert white_point(small) == float(np.percentile(small, 99.9))
     assert exposure_gain(np.full((4, 4), 0.8, np.float32)) == 1.0
+    # every channel is read: a raw bright in its blue channel only has a bright white point
+    rgb = np.zeros((1000, 1000, 3), np.float32)
+    rgb[..., 2] = 0.9
+    assert rgb.size // WHITE_SAMPLES == 3 and white_point(rgb) == pytest.approx(0.9)
 
 
 def _full_score(lf):
