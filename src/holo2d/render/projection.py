@@ -206,10 +206,11 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
     ncand = np.maximum(jc1 - jc0 + 1, 0)
     if include is not None:  # the other micro-images reach no output pixel
         ncand = np.where(include, ncand, 0)
-    xoff = (np.cumsum(ncand.ravel()) - ncand.ravel()).reshape(ncand.shape)
     if rows is not None:  # the band's rows only; a micro-image off the band gets none
         ys = ys[r0:r1]
         ic0, ic1 = np.maximum(ic0 - r0, 0), np.minimum(ic1 - r0, r1 - r0 - 1)
+        ncand = np.where(ic0 <= ic1, ncand, 0)  # and no column tables
+    xoff = (np.cumsum(ncand.ravel()) - ncand.ravel()).reshape(ncand.shape)
     jc0, ncand, xoff, ic0, ic1 = (np.ascontiguousarray(a, np.int64) for a in (jc0, ncand, xoff, ic0, ic1))
     # bands of output rows whose sums (float64, C + 1 or C + 2 per pixel) stay in a core's
     # L2 cache (~0.75 MiB); the result depends on neither this nor the thread count
