@@ -387,6 +387,7 @@ def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, r
     cam = _camera(opts)
     gain = _gain(image, exposure)
     lf = api.prepare(image, cam)
+    del image  # the 4D view holds what is needed: a big raw is not kept twice
     log.info("camera: %s", lf.camera.to_dict())
     log.info("%d x %d complete micro-images of %d x %d samples", *lf.grid_shape[::-1],
              *lf.samples[::-1])
@@ -440,8 +441,8 @@ def _gain(image, exposure: str) -> float:
     if exposure == "raw":
         log.info("exposure: raw values kept (--exposure raw)")
         return 1.0
-    gain = exposure_gain(image)
     wp = white_point(image)
+    gain = exposure_gain(image, white=wp)
     if gain == 1.0:
         log.info("exposure: raw values kept (white point %.3f of full scale, at least %g)",
                  wp, DIM)
@@ -458,10 +459,15 @@ def _choose_method(lf, method, optics: str) -> str:
     from holo2d.render.plenoptic1 import P1_MAX_SAMPLES, P1_THRESHOLD, detect_optics
     if optics == "auto":
         kind, score = detect_optics(lf)
-        log.info("optics: plenoptic %s detected (micro-image dissimilarity %.3f, %d samples "
-                 "across; plenoptic 1.0 below %g and at most %d); --optics p1|p2 overrides",
-                 "1.0" if kind == "p1" else "2.0", score, max(lf.samples), P1_THRESHOLD,
-                 P1_MAX_SAMPLES)
+        if math.isnan(score):  # micro-images too wide for plenoptic 1.0: no score needed
+            log.info("optics: plenoptic 2.0 (%d samples across a micro-image, more than "
+                     "plenoptic 1.0's %d); --optics p1|p2 overrides", max(lf.samples),
+                     P1_MAX_SAMPLES)
+        else:
+            log.info("optics: plenoptic %s detected (micro-image dissimilarity %.3f, %d "
+                     "samples across; plenoptic 1.0 below %g and at most %d); --optics p1|p2 "
+                     "overrides", "1.0" if kind == "p1" else "2.0", score, max(lf.samples),
+                     P1_THRESHOLD, P1_MAX_SAMPLES)
     else:
         kind = optics
         log.info("optics: plenoptic %s (--optics %s)", "1.0" if kind == "p1" else "2.0", optics)
