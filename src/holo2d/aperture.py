@@ -42,10 +42,10 @@ def mean_micro_image(lf: LightField) -> np.ndarray:
     >>> mean_micro_image(lf).shape, float(mean_micro_image(lf)[5, 5])
     ((10, 10), 0.5)
     """
-    data = lf.data
-    if data.ndim == 5:
-        data = data.mean(axis=-1)
-    return data.mean(axis=(0, 1), dtype=np.float64)
+    # over the micro-images first (float64 sums), then the channels: no full-size
+    # luminance copy of the 4D view
+    mean = lf.data.mean(axis=(0, 1), dtype=np.float64)
+    return mean.mean(axis=-1) if mean.ndim == 3 else mean
 
 
 def radial_profile(image: np.ndarray, step: float = GAIN_STEP) -> np.ndarray:
