@@ -8,7 +8,8 @@ of squares), and the merge whose samples agree best (lower multi-view
 variance, DBe's data term of thesis §3.3.2) is kept, the front surface
 (``hi``) on ties.  The same arithmetic as :func:`holo2d.render.rpbe.merge_blends`
 followed by :func:`holo2d.render.rpbe.choose_by_consistency`, fused, one row
-per OpenMP task.
+per OpenMP task; a pixel that no edge micro-image reaches is the off-edge
+blend itself (0 where no micro-image reaches it at all).
 """
 from cython.parallel cimport prange
 from libc.math cimport INFINITY
@@ -26,6 +27,12 @@ def merge_choose(const float[:, :, ::1] img_a, const float[:, ::1] w_a, const fl
     cdef float fa, fb
     for i in prange(h, nogil=True, num_threads=nthreads, schedule="static"):
         for j in range(w):
+            if w_lo[i, j] <= 0 and w_hi[i, j] <= 0:
+                # no edge micro-image reaches the pixel: the blend of the others, as
+                # the merges give it ((v wa) / wa is v again in float32), 0 where none
+                for c in range(C):
+                    out[i, j, c] = img_a[i, j, c]
+                continue
             wa = w_a[i, j]
             sa = v_a[i, j] * wa * C
             for c in range(C):
