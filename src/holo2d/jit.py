@@ -1,11 +1,15 @@
-"""The compiled kernels' first run: said once on stderr, with the time it has taken so far.
+"""The numba kernels' first run: said once on stderr, with the time it has taken so far.
 
-holo2d's hot loops are numba kernels cached on disk (``cache=True``): the
-first run after an install compiles them (tens of seconds, more on a busy
-machine) and every later run loads them in milliseconds.  :func:`first_run`
-wraps the first computation of a process: when a kernel it names has no
-cache entry yet, one line says what is happening and that it happens once,
-and a ticking progress line shows the time taken (issue 18 item 4).
+The default extraction runs on the compiled core (Cython, built at install
+time: :mod:`holo2d.render._projection`, :mod:`holo2d.patches._similarity`,
+...), which needs no compilation at run time.  Some methods still have numba
+kernels cached on disk (``cache=True``): the depth methods' data terms, the
+per-pixel gather, AQI, the synthetic renderer.  Their first run after an
+install compiles them (tens of seconds, more on a busy machine) and every
+later run loads them in milliseconds.  :func:`first_run` wraps the first
+computation of a process: when a kernel it names has no cache entry yet, one
+line says what is happening and that it happens once, and a ticking progress
+line shows the time taken (issue 18 item 4).
 """
 from __future__ import annotations
 
