@@ -58,28 +58,142 @@ cdef struct Scratch:
     double *rsy
 
 
-cdef inline void _plain_row3(double *dst, idx wpad, const double *top, const double *bot,
-                             idx cstride, const double *wx, double wy, double b,
-                             idx n) noexcept nogil:
-    """One row of Eq. 25-27 for three channels: ``dst[c] += w ((1 - b) top + b bot)``."""
-    cdef double *d0 = dst
-    cdef double *d1 = dst + wpad
-    cdef double *d2 = dst + 2 * wpad
-    cdef double *ws = dst + 3 * wpad
-    cdef const double *t0 = top
-    cdef const double *t1 = top + cstride
-    cdef const double *t2 = top + 2 * cstride
-    cdef const double *b0 = bot
-    cdef const double *b1 = bot + cstride
-    cdef const double *b2 = bot + 2 * cstride
-    cdef double ob = 1 - b, wgt
-    cdef idx t
-    for t in range(n):
-        wgt = wy * wx[t]
-        d0[t] += wgt * (ob * t0[t] + b * b0[t])
-        d1[t] += wgt * (ob * t1[t] + b * b1[t])
-        d2[t] += wgt * (ob * t2[t] + b * b2[t])
-        ws[t] += wgt
+cdef extern from *:
+    """
+    /* One row of one micro-image's footprint, Eq. 25-27 (and RPBe's Eq. R4): for output
+       column t, the sample val_c = (1 - b) top_c[t] + b bot_c[t] of weight w = wy wx[t] adds
+       w val_c to the channel sums, w to the weight sum and, with dvar, w val_c^2 to the
+       sum of squares.  With a lens-gain table, a sample of gain g (table over r^2) adds
+       w val_c, w g and w (sum_c val_c^2) / g; samples with g < gmin (or beyond the table)
+       add nothing.  These are the expressions of the Cython loops they replace, element by
+       element (no contraction, no reassociation: -ffp-contract=off); restrict lets the
+       compiler vectorise them, and target_clones picks AVX2 where the CPU has it. */
+    #if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+    #define HOLO2D_CLONES __attribute__((target_clones("avx2", "default")))
+    #else
+    #define HOLO2D_CLONES
+    #endif
+    HOLO2D_CLONES
+    static void holo2d_row3(double *restrict d0, double *restrict d1, double *restrict d2,
+                            double *restrict ws, double *restrict dvar,
+                            const double *restrict t0, const double *restrict t1,
+                            const double *restrict t2, const double *restrict b0,
+                            const double *restrict b1, const double *restrict b2,
+                            const double *restrict wx, const double *restrict sx,
+                            double wy, double b, double sy2, const double *restrict gain,
+                            Py_ssize_t ng, double gstep, double gmin, Py_ssize_t n)
+    {
+        const double ob = 1 - b;
+        Py_ssize_t t;
+        if (gain == NULL && dvar == NULL) {
+            for (t = 0; t < n; t++) {
+                const double wgt = wy * wx[t];
+                d0[t] += wgt * (ob * t0[t] + b * b0[t]);
+                d1[t] += wgt * (ob * t1[t] + b * b1[t]);
+                d2[t] += wgt * (ob * t2[t] + b * b2[t]);
+                ws[t] += wgt;
+            }
+        } else if (gain == NULL) {
+            for (t = 0; t < n; t++) {
+                const double wgt = wy * wx[t];
+                const double v0 = ob * t0[t] + b * b0[t];
+                const double v1 = ob * t1[t] + b * b1[t];
+                const double v2 = ob * t2[t] + b * b2[t];
+                d0[t] += wgt * v0;
+                d1[t] += wgt * v1;
+                d2[t] += wgt * v2;
+                dvar[t] = ((dvar[t] + wgt * v0 * v0) + wgt * v1 * v1) + wgt * v2 * v2;
+                ws[t] += wgt;
+            }
+        } else {
+            for (t = 0; t < n; t++) {
+                const Py_ssize_t q = (Py_ssize_t)((sx[t] * sx[t] + sy2) * gstep);
+                const Py_ssize_t qi = q < ng ? q : 0;
+                const double g0 = gain[qi];
+                const int ok = q < ng && !(g0 < gmin);
+                const double g = ok ? g0 : 1.0;
+                const double wgt = ok ? wy * wx[t] : 0.0;
+                const double v0 = ob * t0[t] + b * b0[t];
+                const double v1 = ob * t1[t] + b * b1[t];
+                const double v2 = ob * t2[t] + b * b2[t];
+                d0[t] += wgt * v0;
+                d1[t] += wgt * v1;
+                d2[t] += wgt * v2;
+                ws[t] += wgt * g;
+                if (dvar != NULL)
+                    dvar[t] += wgt * ((v0 * v0 + v1 * v1) + v2 * v2) / g;
+            }
+        }
+    }
+    HOLO2D_CLONES
+    static void holo2d_row1(double *restrict d0, double *restrict ws, double *restrict dvar,
+                            const double *restrict t0, const double *restrict b0,
+                            const double *restrict wx, const double *restrict sx,
+                            double wy, double b, double sy2, const double *restrict gain,
+                            Py_ssize_t ng, double gstep, double gmin, Py_ssize_t n)
+    {
+        const double ob = 1 - b;
+        Py_ssize_t t;
+        if (gain == NULL) {
+            for (t = 0; t < n; t++) {
+                const double wgt = wy * wx[t];
+                const double v0 = ob * t0[t] + b * b0[t];
+                d0[t] += wgt * v0;
+                if (dvar != NULL)
+                    dvar[t] += wgt * v0 * v0;
+                ws[t] += wgt;
+            }
+        } else {
+            for (t = 0; t < n; t++) {
+                const Py_ssize_t q = (Py_ssize_t)((sx[t] * sx[t] + sy2) * gstep);
+                const Py_ssize_t qi = q < ng ? q : 0;
+                const double g0 = gain[qi];
+                const int ok = q < ng && !(g0 < gmin);
+                const double g = ok ? g0 : 1.0;
+                const double wgt = ok ? wy * wx[t] : 0.0;
+                const double v0 = ob * t0[t] + b * b0[t];
+                d0[t] += wgt * v0;
+                ws[t] += wgt * g;
+                if (dvar != NULL)
+                    dvar[t] += wgt * (v0 * v0) / g;
+            }
+        }
+    }
+    /* Eq. 23-24 along x for one sensor row: h_c[t] = (1 - a[t]) row[x0[t]] + a[t] row[x1[t]]
+       (row: the image row, C channels per pixel). */
+    HOLO2D_CLONES
+    static void holo2d_interp_row(const float *restrict row, Py_ssize_t C,
+                                  const Py_ssize_t *restrict x0, const Py_ssize_t *restrict x1,
+                                  const double *restrict a, double *restrict h0,
+                                  double *restrict h1, double *restrict h2, Py_ssize_t n)
+    {
+        Py_ssize_t t;
+        if (C == 3) {
+            for (t = 0; t < n; t++) {
+                const float *p = row + 3 * x0[t], *q = row + 3 * x1[t];
+                const double at = a[t];
+                h0[t] = (1 - at) * p[0] + at * q[0];
+                h1[t] = (1 - at) * p[1] + at * q[1];
+                h2[t] = (1 - at) * p[2] + at * q[2];
+            }
+        } else {
+            for (t = 0; t < n; t++)
+                h0[t] = (1 - a[t]) * row[x0[t]] + a[t] * row[x1[t]];
+        }
+    }
+    """
+    void holo2d_interp_row(const float *row, Py_ssize_t C, const Py_ssize_t *x0,
+                           const Py_ssize_t *x1, const double *a, double *h0, double *h1,
+                           double *h2, Py_ssize_t n) noexcept nogil
+    void holo2d_row3(double *d0, double *d1, double *d2, double *ws, double *dvar,
+                     const double *t0, const double *t1, const double *t2, const double *b0,
+                     const double *b1, const double *b2, const double *wx, const double *sx,
+                     double wy, double b, double sy2, const double *gain, Py_ssize_t ng,
+                     double gstep, double gmin, Py_ssize_t n) noexcept nogil
+    void holo2d_row1(double *d0, double *ws, double *dvar, const double *t0, const double *b0,
+                     const double *wx, const double *sx, double wy, double b, double sy2,
+                     const double *gain, Py_ssize_t ng, double gstep, double gmin,
+                     Py_ssize_t n) noexcept nogil
 
 
 cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double[:, :, ::1] centres,
@@ -97,6 +211,7 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
     cdef idx H = image.shape[0], C = image.shape[2], L = ps.shape[0], K = ps.shape[1]
     cdef idx w = out.shape[1], ng = gain.shape[0]
     cdef bint weighted = ng > 0
+    cdef const double *gptr = &gain[0] if weighted else NULL
     cdef idx l, k, i, y, yy, t, q, r, c, ii, j, n, first, last, m, o, ylo, yhi, nrow
     cdef idx ymn, ymx, ul, ur, jl, jr, nw, jbase, s0, jo, h0, h1, x0, x1, y0, y1, gq
     cdef idx i_lo, i_hi, K_, KK
@@ -183,20 +298,20 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
             # Eq. 23-24: the sensor rows in use, interpolated along x at every column
             for y in range(ymn, ymx + 1):
                 yy = y - ymn
+                if C == 3 or C == 1:
+                    hr = S.hrow + yy * maxw
+                    holo2d_interp_row(&image[y, 0, 0], C, T.tx0 + o + ul, T.tx1 + o + ul,
+                                      T.ta + o + ul, hr, hr + maxrows * maxw,
+                                      hr + 2 * maxrows * maxw, nw)
+                    continue
                 for t in range(nw):
                     q = o + ul + t
                     x0 = T.tx0[q]
                     x1 = T.tx1[q]
                     a = T.ta[q]
-                    if C == 3:
-                        hr = S.hrow + yy * maxw + t
-                        hr[0] = (1 - a) * image[y, x0, 0] + a * image[y, x1, 0]
-                        hr[maxrows * maxw] = (1 - a) * image[y, x0, 1] + a * image[y, x1, 1]
-                        hr[2 * maxrows * maxw] = (1 - a) * image[y, x0, 2] + a * image[y, x1, 2]
-                    else:
-                        for c in range(C):
-                            S.hrow[(c * maxrows + yy) * maxw + t] = \
-                                (1 - a) * image[y, x0, c] + a * image[y, x1, c]
+                    for c in range(C):
+                        S.hrow[(c * maxrows + yy) * maxw + t] = \
+                            (1 - a) * image[y, x0, c] + a * image[y, x1, c]
             # Eq. 25-27: y interpolation and the weighted sums, row by row
             jbase = jc0[l, k]
             for r in range(nrow):
@@ -211,7 +326,25 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
                 h0 = S.ry0[r] - ymn
                 h1 = S.ry1[r] - ymn
                 accr = S.acc + ii * nacc * wpad
-                if weighted:
+                if C == 3 or C == 1:
+                    sy = S.rsy[r]
+                    hr = S.hrow + s0
+                    if C == 3:
+                        holo2d_row3(accr + jo, accr + wpad + jo, accr + 2 * wpad + jo,
+                                    accr + 3 * wpad + jo,
+                                    accr + 4 * wpad + jo if want_var else NULL,
+                                    hr + h0 * maxw, hr + (maxrows + h0) * maxw,
+                                    hr + (2 * maxrows + h0) * maxw, hr + h1 * maxw,
+                                    hr + (maxrows + h1) * maxw, hr + (2 * maxrows + h1) * maxw,
+                                    T.twx + o + jl, T.tsx + o + jl, wy, b, sy * sy,
+                                    gptr, ng, gain_step, gain_min, n)
+                    else:
+                        holo2d_row1(accr + jo, accr + wpad + jo,
+                                    accr + 2 * wpad + jo if want_var else NULL,
+                                    hr + h0 * maxw, hr + h1 * maxw, T.twx + o + jl,
+                                    T.tsx + o + jl, wy, b, sy * sy, gptr, ng, gain_step,
+                                    gain_min, n)
+                elif weighted:
                     sy = S.rsy[r]
                     sy2 = sy * sy
                     for t in range(n):
@@ -233,26 +366,15 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
                         accr[C * wpad + j] += wgt * g
                         if want_var:
                             accr[(C + 1) * wpad + j] += wgt * sq / g
-                elif want_var:
+                else:
                     for t in range(n):
                         wgt = wy * T.twx[o + jl + t]
                         for c in range(C):
                             hr = S.hrow + c * maxrows * maxw
                             val = ob * hr[h0 * maxw + s0 + t] + b * hr[h1 * maxw + s0 + t]
                             accr[c * wpad + jo + t] += wgt * val
-                            accr[(C + 1) * wpad + jo + t] += wgt * val * val
-                        accr[C * wpad + jo + t] += wgt
-                elif C == 3:
-                    _plain_row3(accr + jo, wpad, S.hrow + h0 * maxw + s0,
-                                S.hrow + h1 * maxw + s0, maxrows * maxw, T.twx + o + jl, wy, b,
-                                n)
-                else:
-                    for t in range(n):
-                        wgt = wy * T.twx[o + jl + t]
-                        for c in range(C):
-                            hr = S.hrow + c * maxrows * maxw
-                            accr[c * wpad + jo + t] += \
-                                wgt * (ob * hr[h0 * maxw + s0 + t] + b * hr[h1 * maxw + s0 + t])
+                            if want_var:
+                                accr[(C + 1) * wpad + jo + t] += wgt * val * val
                         accr[C * wpad + jo + t] += wgt
     for ii in range(r1 - r0):  # Eq. 27-28, and the buffer back to zero
         i = r0 + ii
