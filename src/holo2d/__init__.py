@@ -15,9 +15,19 @@ Quick start
 >>> raw = holo2d.read("raw.png")                       # doctest: +SKIP
 >>> img = holo2d.extract(raw, holo2d.Camera(pitch_x=75, inverted=True))  # doctest: +SKIP
 """
+import os as _os
+
 from holo2d.errors import InputError
 
 __version__ = "0.1.0"
+
+# The compiled core's OpenMP threads sleep when they have no work instead of
+# spinning: its parallel regions are few and long, and on a busy machine a
+# spinning thread takes the core from the one doing the work (a small
+# extraction: 0.99-1.02 s spinning, 0.73-0.76 s sleeping, at a load of 2;
+# docs/benchmarks.md).  Read once, when the first compiled module loads; a
+# value the user set is kept.
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 #: public name -> (module, attribute); attribute None = the module itself
 _LAZY = {
