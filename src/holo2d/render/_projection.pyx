@@ -73,6 +73,17 @@ cdef extern from *:
     #else
     #define HOLO2D_CLONES
     #endif
+    /* The lens gain of the sample at (sx, sy) (table over r^2, gstep entries per sample^2):
+       1 and *g = the gain when the sample is inside the aperture, else 0 and *g = 1. */
+    static inline int holo2d_gain(double sx, double sy2, const double *restrict gain,
+                                  Py_ssize_t ng, double gstep, double gmin, double *g)
+    {
+        const Py_ssize_t q = (Py_ssize_t)((sx * sx + sy2) * gstep);
+        const double g0 = gain[q < ng ? q : 0];
+        const int ok = q < ng && !(g0 < gmin);
+        *g = ok ? g0 : 1.0;
+        return ok;
+    }
     HOLO2D_CLONES
     static void holo2d_row3(double *restrict d0, double *restrict d1, double *restrict d2,
                             double *restrict ws, double *restrict dvar,
@@ -107,12 +118,8 @@ cdef extern from *:
             }
         } else {
             for (t = 0; t < n; t++) {
-                const Py_ssize_t q = (Py_ssize_t)((sx[t] * sx[t] + sy2) * gstep);
-                const Py_ssize_t qi = q < ng ? q : 0;
-                const double g0 = gain[qi];
-                const int ok = q < ng && !(g0 < gmin);
-                const double g = ok ? g0 : 1.0;
-                const double wgt = ok ? wy * wx[t] : 0.0;
+                double g;
+                const double wgt = holo2d_gain(sx[t], sy2, gain, ng, gstep, gmin, &g) ? wy * wx[t] : 0.0;
                 const double v0 = ob * t0[t] + b * b0[t];
                 const double v1 = ob * t1[t] + b * b1[t];
                 const double v2 = ob * t2[t] + b * b2[t];
@@ -145,12 +152,8 @@ cdef extern from *:
             }
         } else {
             for (t = 0; t < n; t++) {
-                const Py_ssize_t q = (Py_ssize_t)((sx[t] * sx[t] + sy2) * gstep);
-                const Py_ssize_t qi = q < ng ? q : 0;
-                const double g0 = gain[qi];
-                const int ok = q < ng && !(g0 < gmin);
-                const double g = ok ? g0 : 1.0;
-                const double wgt = ok ? wy * wx[t] : 0.0;
+                double g;
+                const double wgt = holo2d_gain(sx[t], sy2, gain, ng, gstep, gmin, &g) ? wy * wx[t] : 0.0;
                 const double v0 = ob * t0[t] + b * b0[t];
                 d0[t] += wgt * v0;
                 ws[t] += wgt * g;
