@@ -77,7 +77,7 @@ paths = sorted(frames.glob("*.png"))
 t, c = time.perf_counter(), cpu()
 for p in paths:
     lf = api.prepare(read_image(p), cam)
-    write_image(out / "serial" / p.name, api.render(lf, "dapbe").image)
+    write_image(out / "serial" / p.name, api.render(lf).image)  # the default, as the sequence
 serial = (time.perf_counter() - t) / len(paths)
 serial_cpu = (cpu() - c) / len(paths)
 same = all((out / "serial" / p.name).read_bytes() == (out / "pipelined" / p.name).read_bytes()
