@@ -220,6 +220,7 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
     cdef idx i_lo, i_hi, K_, KK
     cdef double p, cy, sig, sig2, dm2, dv, sy, dv2, fy, a, wy, b, ob, wgt, val, sq, v, g, sx
     cdef double sy2, wt, m2
+    cdef idx jtlo = w, jthi = 0  # the output columns the band's sums were touched in
     cdef double *accr
     cdef double *hr
     for l in range(L):
@@ -326,6 +327,8 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
                 ob = 1 - b
                 s0 = jl - ul
                 jo = jbase + jl
+                jtlo = _imin(jtlo, jo)
+                jthi = _imax(jthi, jo + n)
                 h0 = S.ry0[r] - ymn
                 h1 = S.ry1[r] - ymn
                 accr = S.acc + ii * nacc * wpad
@@ -379,21 +382,28 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
                             if want_var:
                                 accr[(C + 1) * wpad + jo + t] += wgt * val * val
                         accr[C * wpad + jo + t] += wgt
-    for ii in range(r1 - r0):  # Eq. 27-28, and the buffer back to zero
+    if jthi <= jtlo:  # no micro-image reached the band: nothing to write, acc still zero
+        return
+    for ii in range(r1 - r0):  # Eq. 27-28, and the columns used back to zero
         i = r0 + ii
         accr = S.acc + ii * nacc * wpad
-        for j in range(w):
+        for j in range(jtlo, jthi):
             wt = accr[C * wpad + j]
+            if not wt > 0:
+                # no sample: out, wsum and var stay the zeros they are on entry (and a
+                # partial blend's untouched pages stay unallocated)
+                continue
             wsum[i, j] = <float>wt
             for c in range(C):
-                out[i, j, c] = <float>(accr[c * wpad + j] / wt) if wt > 0 else 0.0
-            if want_var and wt > 0:
+                out[i, j, c] = <float>(accr[c * wpad + j] / wt)
+            if want_var:
                 m2 = 0.0
                 for c in range(C):
                     m2 += accr[c * wpad + j] * accr[c * wpad + j]
                 v = (accr[(C + 1) * wpad + j] - m2 / wt) / (wt * C)
                 var[i, j] = <float>(v if v > 0.0 else 0.0)
-        memset(accr, 0, nacc * wpad * sizeof(double))
+        for c in range(nacc):
+            memset(accr + c * wpad + jtlo, 0, (jthi - jtlo) * sizeof(double))
 
 
 def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
@@ -406,6 +416,8 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
                   float[:, ::1] wsum, float[:, ::1] var, const double[::1] gain,
                   double gain_step, double gain_min, double truncate):
     """Render ``out`` (h', w', C), ``wsum`` and, if ``var`` is not empty, ``var`` (Eq. 19-28).
+
+    The three must be zero on entry (pixels no sample reaches are left as they are).
 
     ``jc0``/``ncand``: the first output column and the number of candidate
     columns of each micro-image (``xoff``: their offsets in the tables);
