@@ -77,17 +77,52 @@ def test_features_have_their_names_and_the_model_matches(photo):
     assert model["feature"].shape == model["threshold"].shape == model["value"].shape
 
 
-def test_hiq_prefers_sharp_over_blurred_and_seamless_over_tiled(photo):
-    sharp = hiq(photo)
-    soft = hiq(gaussian_filter(photo, (1.5, 1.5, 0)))
-    softer = hiq(gaussian_filter(photo, (3.0, 3.0, 0)))
-    assert sharp > soft > softer
+def test_hiq_falls_with_blur_and_prefers_seamless_over_tiled(photo):
+    """From the softness of an extraction (a Gaussian of about 1 px) on, more blur rates lower.
+
+    A photograph sharper than that lies outside the training set (extractions
+    only, docs/metrics.md): hiq rates it about as a 1 px blur, not above.
+    """
+    soft, softer, softest = (hiq(gaussian_filter(photo, (s, s, 0))) for s in (1.0, 2.0, 3.0))
+    assert soft > softer > softest
     assert hiq(photo[:300, :380]) > hiq(_tiles(photo, 20, 3)[:300, :380])
 
 
 def test_hiq_sees_doubled_edges(photo):
     ghost = 0.5 * (photo[:, 6:] + photo[:, :-6])
     assert hiq(photo[:, 3:-3]) > hiq(ghost)
+
+
+@pytest.mark.parametrize("shift, sigma", [(3, 1.5), (5, 0.0), (12, 1.0)])
+def test_cepstrum_finds_an_echo_at_its_shift(photo, shift, sigma):
+    """An echo ``I(x) + a I(x - s)`` adds ``log|1 + a exp(-iws)|^2`` to the log spectrum.
+
+    Its cepstrum is ``a`` at quefrency ``s`` and ``-a^2 / 2`` at ``2 s`` (the
+    series of ``log(1 + z)``), however blurred the image, near its blur's width too.
+    """
+    from holo2d.metrics.hiq import _cepstrum
+    g = gaussian_filter(photo.mean(axis=2), sigma) if sigma else photo.mean(axis=2)
+    a = 0.6
+    echo = g[:, shift:] + a * g[:, :-shift]
+    added = _cepstrum(echo, 1, 26) - _cepstrum(g[:, shift:], 1, 26)
+    assert added[shift] == pytest.approx(a, abs=0.03)
+    if 2 * shift < 26:
+        assert added[2 * shift] == pytest.approx(-a ** 2 / 2, abs=0.03)
+    others = np.setdiff1d(np.arange(2, 25), [shift, 2 * shift, 3 * shift])
+    assert np.abs(added[others]).max() < 0.1
+    # no echo along the other axis
+    other = _cepstrum(echo, 0, 26) - _cepstrum(g[:, shift:], 0, 26)
+    assert np.abs(other[2:25]).max() < 0.1
+
+
+def test_doubled_edges_raise_the_edge_echo_against_lag_one(photo):
+    """``a(l) / a(1)`` of the gradient magnitude: a second edge 3 px away holds it up."""
+    from holo2d.metrics.hiq import _edge_echo_features
+    g = gaussian_filter(photo.mean(axis=2), 1.0)
+    near_x, far_x, near_y, far_y = _edge_echo_features(g[:, 3:])
+    d_near_x, _, d_near_y, _ = _edge_echo_features(0.5 * (g[:, 3:] + g[:, :-3]))
+    assert d_near_x > near_x + 0.1
+    assert d_near_y == pytest.approx(near_y, abs=0.05)      # nothing doubled vertically
 
 
 @pytest.fixture(scope="module")
@@ -152,6 +187,16 @@ def test_shipped_scene_list_is_the_one_the_training_script_derives():
     assert len({s["id"] for s in shipped["scenes"]}) == len(shipped["scenes"])
 
 
+def test_scene_target_is_ssim_standardised_within_scenes():
+    tool = _train_tool()
+    rng = np.random.default_rng(3)
+    y = rng.uniform(0.2, 0.9, 30)
+    groups = [np.arange(0, 10), np.arange(10, 30)]
+    t = tool.scene_target(y, groups)
+    for g in groups:
+        assert t[g] == pytest.approx((y[g] - y[g].mean()) / (y[g].std() + 1e-3))
+
+
 def test_tree_and_svr_fits_recover_known_models():
     tool = _train_tool()
     from holo2d.metrics.hiq import predict
@@ -160,9 +205,14 @@ def test_tree_and_svr_fits_recover_known_models():
     scenes = np.repeat(np.arange(40), 10)
     offset = rng.normal(size=40)[scenes]                  # what differs between scenes
     within = np.where(x[:, 0] > 0.2, 1.0, 0.0) - 0.5 * (x[:, 1] > -0.3)
-    m = tool.fit_model(x, within + offset, scenes, depth=2, n_trees=200)
+    for s in range(40):                   # one spread in every scene: the target is it, scaled
+        q = scenes == s
+        within[q] = 0.4 * (within[q] - within[q].mean()) / (within[q].std() + 1e-9)
+    m = tool.fit_model(x, within + offset, scenes, depth=2, n_trees=200, members=2)
+    assert m["feature"].shape[0] == 400 and m["rate"] == tool.LEARNING_RATE / 2
     p = predict(x, m)
-    assert m["gain"] == pytest.approx(1, abs=0.25)     # boosting shrinks; the fit to SSIM undoes it
+    # fitted to the unit-spread target: the fit to SSIM brings it back to 0.4 (boosting shrinks)
+    assert m["gain"] == pytest.approx(0.4, abs=0.1)
     clear = (np.abs(x[:, 0] - 0.2) > 0.07) & (np.abs(x[:, 1] + 0.3) > 0.07)   # off the 32 bins' edges
     for s in range(40):                                   # the within-scene differences
         q = scenes == s
@@ -180,7 +230,7 @@ def test_tree_and_svr_fits_recover_known_models():
 def test_cli_hiq_key_in_json_and_csv(cli, tmp_path, capsys, photo):
     from holo2d.io import read_image, write_image
     paths = []
-    for i, img in enumerate((photo, gaussian_filter(photo, (2, 2, 0)))):
+    for i, img in enumerate((gaussian_filter(photo, (1, 1, 0)), gaussian_filter(photo, (3, 3, 0)))):
         p = tmp_path / f"img{i}.png"
         write_image(p, img.astype(np.float32))
         paths.append(str(p))

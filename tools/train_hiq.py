@@ -25,8 +25,11 @@ Stages (each caches its results under ``--cache``, default
 
     nice -n 10 python tools/train_hiq.py render          # scenes -> cache/renders/*.npz
     nice -n 10 python tools/train_hiq.py features        # -> cache/features.npz
-    nice -n 10 python tools/train_hiq.py fit --write     # CV report + shipped models
+    nice -n 10 python tools/train_hiq.py fit --write     # CV report + shipped hiq model
     nice -n 10 python tools/train_hiq.py all --write     # the three in turn
+
+(``--write-retrained`` writes the retrained NIQE and BRISQUE models too;
+``--seed`` sets the boosting's seed, ``--hiq-only`` cross-validates hiq alone.)
 
 ``fit`` cross-validates by scene (``--folds`` groups of whole scenes: a
 scene's renders are never scored by a model trained on it) and prints, per
@@ -318,11 +321,14 @@ def load_dataset(cache) -> dict:
 
 N_TREES = 500
 LEARNING_RATE = 0.05
-DEPTHS = (3, 4)
 DEPTH = 3
 N_BINS = 32
-MIN_LEAF = 8
+#: the smallest leaves tried; the inner cross-validation (:func:`choose_min_leaf`) picks one
+MIN_LEAVES = (8, 16)
 SUBSAMPLE = 0.7
+#: boosted models averaged (each on its own random subsamples): the held-out
+#: per-scene figures of one model move by a few hundredths with its seed
+N_MEMBERS = 3
 
 
 def _demean(a, groups):
@@ -332,7 +338,22 @@ def _demean(a, groups):
     return out
 
 
-def _fit_tree(bins, edges, r, depth):
+def scene_target(y, groups):
+    """SSIM centred and scaled to unit standard deviation within each scene.
+
+    The per-scene Spearman correlation that the model is judged by weighs
+    every scene alike, however far apart its renders' SSIMs lie; boosting on
+    raw SSIM differences would let the scenes with a wide SSIM spread decide
+    the trees and leave those with a narrow one (a few hundredths between
+    good and bad extractions) to chance.  ``(y - mean_s y) / (std_s y + 0.001)``.
+    """
+    out = _demean(y, groups)
+    for g in groups:
+        out[g] /= out[g].std() + 1e-3
+    return out
+
+
+def _fit_tree(bins, edges, r, depth, min_leaf):
     """One least-squares regression tree on binned features (histogram splits).
 
     Returns the node arrays ``feature, threshold, left, right, value`` (a leaf
@@ -347,14 +368,14 @@ def _fit_tree(bins, edges, r, depth):
         return len(feature) - 1
 
     def build(idx, level):
-        if level == depth or len(idx) < 2 * MIN_LEAF:
+        if level == depth or len(idx) < 2 * min_leaf:
             return leaf(idx)
         rb, bi = r[idx], bins[idx]
         flat = (np.arange(d)[None, :] * N_BINS + bi).ravel()
         s_ = np.bincount(flat, np.repeat(rb, d), d * N_BINS).reshape(d, N_BINS)
         c_ = np.bincount(flat, None, d * N_BINS).reshape(d, N_BINS)
         cs, cc = np.cumsum(s_, 1)[:, :-1], np.cumsum(c_, 1)[:, :-1]
-        ok = (cc >= MIN_LEAF) & (len(rb) - cc >= MIN_LEAF)
+        ok = (cc >= min_leaf) & (len(rb) - cc >= min_leaf)
         with np.errstate(divide="ignore", invalid="ignore"):
             gain = np.where(ok, cs ** 2 / cc + (rb.sum() - cs) ** 2 / (len(rb) - cc), -np.inf)
         j, b = np.unravel_index(np.argmax(gain), gain.shape)
@@ -371,15 +392,15 @@ def _fit_tree(bins, edges, r, depth):
     return feature, threshold, left, right, value
 
 
-def fit_model(x, y, scenes, depth, n_trees=N_TREES, seed=MASTER_SEED) -> dict:
-    """The hiq model: gradient-boosted regression trees fitted within scenes, scaled to SSIM.
+def boost(x, y, scenes, depth, min_leaf, n_trees=N_TREES, seed=MASTER_SEED) -> dict:
+    """Gradient-boosted regression trees fitted within scenes (the node arrays, unscaled).
 
-    Boosting on the within-scene residuals ``(y - mean_s y) - (F - mean_s F)``
-    (fixed effects per scene: what the extractions of one scene share does not
-    enter; the model learns how they differ), trees of ``depth`` on features
-    binned at their quantiles, each on a random 70 % of the renders; then
-    ``hiq = gain F + intercept``, the least-squares fit of SSIM over all
-    renders.
+    Boosting on the within-scene residuals ``t - (F - mean_s F)``, ``t`` the
+    SSIM standardised within each scene (:func:`scene_target`; fixed effects
+    per scene: what the extractions of one scene share does not enter, the
+    model learns how they differ, every scene weighing alike), trees of
+    ``depth`` with leaves of at least ``min_leaf`` renders on features binned
+    at their quantiles, each on a random 70 % of the renders.
     """
     from holo2d.metrics.hiq import predict_trees
 
@@ -388,7 +409,7 @@ def fit_model(x, y, scenes, depth, n_trees=N_TREES, seed=MASTER_SEED) -> dict:
                      range(x.shape[1])], axis=1)
     # x < edges[j, b]  <=>  searchsorted(edges[j], x, 'left') <= b
     groups = [np.flatnonzero(scenes == s) for s in np.unique(scenes)]
-    yd = _demean(y, groups)
+    yd = scene_target(y, groups)
     f = np.zeros(len(y))
     rng = np.random.default_rng(seed)
     width = 2 ** (depth + 1) - 1
@@ -398,13 +419,30 @@ def fit_model(x, y, scenes, depth, n_trees=N_TREES, seed=MASTER_SEED) -> dict:
     for t in range(n_trees):
         r = yd - _demean(f, groups)
         sub = rng.random(len(y)) < SUBSAMPLE
-        tree = _fit_tree(bins[sub], edges, r[sub], depth)
+        tree = _fit_tree(bins[sub], edges, r[sub], depth, min_leaf)
         for k, v in zip(("feature", "threshold", "left", "right", "value"), tree):
             arrays[k][t, :len(v)] = v
         one = {k: a[t:t + 1] for k, a in arrays.items()}
-        f += LEARNING_RATE * predict_trees(x, {**one, "rate": LEARNING_RATE,
-                                              "depth": depth}) / LEARNING_RATE
-    model = {**arrays, "rate": np.float64(LEARNING_RATE), "depth": np.int64(depth)}
+        f += LEARNING_RATE * predict_trees(x, {**one, "rate": 1.0, "depth": depth})
+    return {**arrays, "rate": np.float64(LEARNING_RATE), "depth": np.int64(depth)}
+
+
+def fit_model(x, y, scenes, depth=DEPTH, min_leaf=MIN_LEAVES[0], n_trees=N_TREES,
+              seed=MASTER_SEED, members=N_MEMBERS) -> dict:
+    """The hiq model: ``members`` boosted models (:func:`boost`) averaged, scaled to SSIM.
+
+    Member ``i`` boosts with seed ``1000 seed + i``; their trees are stored
+    together with the learning rate divided by ``members``, so that the sum
+    of all trees is the members' mean ``F``.  Then ``hiq = gain F +
+    intercept``, the least-squares fit of SSIM over all renders.
+    """
+    from holo2d.metrics.hiq import predict_trees
+
+    parts = [boost(x, y, scenes, depth, min_leaf, n_trees, 1000 * seed + i)
+             for i in range(members)]
+    model = {k: np.concatenate([p[k] for p in parts]) for k in
+             ("feature", "threshold", "left", "right", "value")}
+    model.update(rate=np.float64(LEARNING_RATE / members), depth=np.int64(depth))
     raw = predict_trees(x, model)
     gain, intercept = np.polyfit(raw, y, 1)
     if gain <= 0:                      # never flip the within-scene order
@@ -433,22 +471,27 @@ def compact(model) -> dict:
             for k, v in model.items()}
 
 
-def choose_depth(x, y, scenes, k=4) -> int:
-    """The tree depth with the best mean per-scene Spearman in an inner CV by scene."""
+def choose_min_leaf(x, y, scenes, seed=MASTER_SEED, k=4) -> int:
+    """The leaf size (of :data:`MIN_LEAVES`) with the best mean per-scene Spearman.
+
+    An inner cross-validation by scene on the training scenes only (``k``
+    folds, shuffled by ``MASTER_SEED + 1``), so that the held-out scenes of
+    :func:`cross_validate` never decide it.
+    """
     from holo2d.metrics.hiq import predict
 
-    best, best_depth = -np.inf, DEPTHS[0]
+    best, best_leaf = -np.inf, MIN_LEAVES[0]
     folds = folds_of(scenes, k, seed=MASTER_SEED + 1)
-    for depth in DEPTHS:
+    for leaf in MIN_LEAVES:
         rs = []
         for held in folds:
             te = np.isin(scenes, list(held))
-            p = predict(x[te], fit_model(x[~te], y[~te], scenes[~te], depth))
+            p = predict(x[te], fit_model(x[~te], y[~te], scenes[~te], min_leaf=leaf, seed=seed))
             rs += [spearman(p[scenes[te] == sc], y[te][scenes[te] == sc]) for sc in held]
         r = float(np.nanmean(rs))
         if r > best:
-            best, best_depth = r, depth
-    return best_depth
+            best, best_leaf = r, leaf
+    return best_leaf
 
 
 def svr_fit(x, y, c=100.0, eps=2.0, gamma=0.05):
@@ -546,29 +589,40 @@ def predict_brisque(model, fmin, fmax, bfeat):
     return np.exp(-model["gamma"] * d2) @ model["coef"] - model["rho"]
 
 
-def cross_validate(d, k, choose=False):
-    """Held-out scores of the trained metrics: every scene rated by models not trained on it."""
+def cross_validate(d, k, seed=MASTER_SEED, retrained=True):
+    """Held-out scores of the trained metrics: every scene rated by models not trained on it.
+
+    hiq's leaf size is chosen in each fold by an inner cross-validation on
+    that fold's training scenes (:func:`choose_min_leaf`); ``seed`` is the
+    boosting's; ``retrained=False`` leaves the retrained NIQE and BRISQUE out
+    (NaN).
+    """
     from holo2d.metrics.hiq import predict
 
     n = len(d["ssim"])
     held = {key: np.full(n, np.nan) for key in ("hiq", "niqe_synthetic", "brisque_synthetic")}
-    fold_of = {}
+    fold_of, leaves = {}, {}
     for i, test in enumerate(folds_of(d["scene"], k)):
         te = np.isin(d["scene"], list(test))
         tr = ~te
-        depth = choose_depth(d["features"][tr], d["ssim"][tr], d["scene"][tr]) \
-            if choose else DEPTH
-        model = fit_model(d["features"][tr], d["ssim"][tr], d["scene"][tr], depth)
+        leaf = choose_min_leaf(d["features"][tr], d["ssim"][tr], d["scene"][tr], seed)
+        model = fit_model(d["features"][tr], d["ssim"][tr], d["scene"][tr], min_leaf=leaf,
+                          seed=seed)
         held["hiq"][te] = predict(d["features"][te], model)
+        for sc in test:
+            fold_of[sc] = i
+        leaves[i] = leaf
+        if not retrained:
+            print(f"fold {i}: {len(test)} scenes, min leaf {leaf}", flush=True)
+            continue
         mu, cov = niqe_fit([g for g in d["gt"] if g["scene"] not in test])
         held["niqe_synthetic"][te] = [niqe_score(d["nfeat"][j], mu, cov)
                                       for j in np.flatnonzero(te)]
         svr, fmin, fmax = fit_brisque(d["bfeat"][tr], d["ssim"][tr])
         held["brisque_synthetic"][te] = predict_brisque(svr, fmin, fmax, d["bfeat"][te])
-        for sc in test:
-            fold_of[sc] = i
-        print(f"fold {i}: {len(test)} scenes, depth {depth}, {len(svr['coef'])} SVs", flush=True)
-    return held, fold_of
+        print(f"fold {i}: {len(test)} scenes, min leaf {leaf}, {len(svr['coef'])} SVs",
+              flush=True)
+    return held, fold_of, leaves
 
 
 def per_scene(d, scores):
@@ -608,7 +662,7 @@ def stage_fit(args) -> None:
     d = load_dataset(args.cache)
     n_sc = len(set(d["scene"]))
     print(f"{len(d['ssim'])} renders of {n_sc} scenes, {d['features'].shape[1]} features")
-    held, fold_of = cross_validate(d, args.folds)
+    held, fold_of, leaves = cross_validate(d, args.folds, args.seed, not args.hiq_only)
     scores = {"hiq": held["hiq"], "niqe": d["niqe"], "brisque": d["brisque"], "aqi": d["aqi"],
               "seam": d["seam"], "niqe_synthetic": held["niqe_synthetic"],
               "brisque_synthetic": held["brisque_synthetic"]}
@@ -626,21 +680,24 @@ def stage_fit(args) -> None:
     if args.report:
         Path(args.report).write_text(json.dumps(
             {"renders": len(d["ssim"]), "scenes": n_sc, "folds": args.folds,
+             "seed": args.seed, "min_leaf_of_fold": leaves,
              "summary": summary, "per_scene": rs, "fold_of": fold_of}, indent=1) + "\n")
     if args.plot:
         plot(d, scores, args.plot)
     if args.write:
-        depth = DEPTH
-        model = fit_model(d["features"], d["ssim"], d["scene"], depth)
+        leaf = choose_min_leaf(d["features"], d["ssim"], d["scene"], args.seed)
+        model = fit_model(d["features"], d["ssim"], d["scene"], min_leaf=leaf, seed=args.seed)
         from holo2d.metrics.hiq import FEATURE_NAMES
         np.savez_compressed(DATA / "hiq_model.npz", names=np.array(FEATURE_NAMES),
                             **compact(model))
+        print(f"wrote hiq_model.npz ({N_MEMBERS} x {N_TREES} trees of depth {DEPTH}, "
+              f"min leaf {leaf} by an inner CV on all scenes)")
+    if args.write_retrained:
         mu, cov = niqe_fit(d["gt"])
         np.savez(DATA / "niqe_synthetic.npz", mu_pris_param=mu, cov_pris_param=cov)
         svr, fmin, fmax = fit_brisque(d["bfeat"], d["ssim"])
         write_svr(DATA / "brisque_synthetic.model", svr, fmin, fmax)
-        print(f"wrote hiq_model.npz (depth {depth}), niqe_synthetic.npz, "
-              f"brisque_synthetic.model ({len(svr['coef'])} SVs)")
+        print(f"wrote niqe_synthetic.npz, brisque_synthetic.model ({len(svr['coef'])} SVs)")
 
 
 def main(argv=None) -> int:
@@ -653,7 +710,12 @@ def main(argv=None) -> int:
     p.add_argument("--reverse", action="store_true",
                    help="features: take the scenes last first (a second process meets the first)")
     p.add_argument("--folds", type=int, default=5)
-    p.add_argument("--write", action="store_true", help="write the shipped model files")
+    p.add_argument("--write", action="store_true", help="write the shipped hiq model")
+    p.add_argument("--write-retrained", action="store_true",
+                   help="write the shipped retrained NIQE and BRISQUE models")
+    p.add_argument("--seed", type=int, default=MASTER_SEED, help="the boosting's seed")
+    p.add_argument("--hiq-only", action="store_true",
+                   help="fit: cross-validate hiq only (no retrained NIQE/BRISQUE)")
     p.add_argument("--report", help="write the cross-validation figures as JSON")
     p.add_argument("--plot", help="write the metric-vs-SSIM plot (PNG)")
     args = p.parse_args(argv)

@@ -33,8 +33,12 @@ MIN_SIZE = 32
 _BLOCK = 16
 _GHOST_LAGS = 24
 #: bump when the features change (the training cache is keyed by it)
-FEATURE_VERSION = 2
+FEATURE_VERSION = 3
 _ECHO_LAGS = 40
+#: quefrencies (px) of the cepstral echo features, split into near and far shifts
+_CEPS_NEAR, _CEPS_FAR = (2, 8), (9, 24)
+#: lags (px) of the edge-echo features, against lag 1
+_EDGE_NEAR, _EDGE_FAR = (2, 4), (5, 16)
 
 
 def _reduce(g: np.ndarray, f: int) -> np.ndarray:
@@ -174,6 +178,63 @@ def _echo_features(g: np.ndarray) -> list:
     return feats
 
 
+def _cepstrum(g: np.ndarray, axis: int, n_q: int) -> np.ndarray:
+    """Power cepstrum of the derivative along ``axis``, quefrencies ``0..n_q - 1`` px.
+
+    ``c(q) = IDFT(log P)(q)`` with ``P`` the power spectrum of the
+    Hann-windowed derivative along ``axis``, averaged over the lines (Bogert,
+    Healy and Tukey 1963).  An echo, ``I(x) + a I(x - s)``, multiplies ``P``
+    by ``|1 + a exp(-i w s)|^2``; the logarithm makes that factor additive,
+    ``~ 2 a cos(w s)``, a peak at quefrency ``s`` however blurred the image is
+    (the blur's smooth spectral envelope stays at the lowest quefrencies).
+    """
+    d = np.moveaxis(np.diff(g, axis=axis), axis, -1)
+    n = d.shape[-1]
+    d = (d - d.mean(axis=-1, keepdims=True)) * np.hanning(n)
+    p = (np.abs(np.fft.rfft(d, axis=-1)) ** 2).mean(axis=0)
+    return np.fft.irfft(np.log(p + 1e-12 * p.max() + 1e-30), n)[:n_q]
+
+
+def _cepstral_features(g: np.ndarray) -> list:
+    """Ghosting and repeated content at small shifts: peaks of the power cepstrum.
+
+    Extractions at a patch size a little off the scene's superpose (SSPBe) or
+    repeat (SSPe, patch too large) the content of neighbouring micro-images
+    at a shift of a few pixels, close to the width of the image's own
+    autocorrelation, where :func:`_ghost_features` sees little.  Per axis
+    (:func:`_cepstrum`): the largest bump ``c(q) - (c(q - 1) + c(q + 1)) / 2``
+    and the largest ``c(q)`` at near (2-8 px) and far (9-24 px) shifts.
+    """
+    feats = []
+    for axis in (1, 0):
+        c = _cepstrum(g, axis, _CEPS_FAR[1] + 2)
+        bumps, peaks = [], []
+        for lo, hi in (_CEPS_NEAR, _CEPS_FAR):
+            q = np.arange(lo, hi + 1)
+            bumps.append(float((c[q] - 0.5 * (c[q - 1] + c[q + 1])).max()))
+            peaks.append(float(c[q].max()))
+        feats += bumps + peaks
+    return feats
+
+
+def _edge_echo_features(g: np.ndarray) -> list:
+    """Doubled edges against the image's own edge profile.
+
+    The autocorrelation ``a(l)`` of the gradient magnitude ``|dI/dx|``
+    (``|dI/dy|``) falls off over the width of the image's edges; a second
+    copy of the edges a few pixels away holds it up.  Per axis: the largest
+    ``a(l) / a(1)`` at lags 2-4 and at lags 5-16 (relative to lag 1, so the
+    image's sharpness cancels).
+    """
+    feats = []
+    for axis in (1, 0):
+        d = np.abs(np.diff(g, axis=axis))
+        a = _acf(d, axis, _EDGE_FAR[1])
+        for lo, hi in (_EDGE_NEAR, _EDGE_FAR):
+            feats.append(float(a[lo:hi + 1].max() / (a[1] + 1e-9)))
+    return feats
+
+
 def _fold_depth(profile: np.ndarray, period: float) -> float:
     """Relative standard deviation of a profile folded on ``period`` (phase bins of ~1 px)."""
     nb = max(2, int(round(period)))
@@ -224,6 +285,9 @@ FEATURE_NAMES = (
        "laplacian", "fine_over_band", "contrast"]
     + [f"{k}_{a}" for a in ("x", "y") for k in ("ghost_bump", "ghost_acf")]
     + [f"echo{s}_{k}_{a}" for s in (1, 2) for a in ("x", "y") for k in ("peak", "rise")]
+    + [f"cepstrum_{k}_{a}" for a in ("x", "y")
+       for k in ("bump_near", "bump_far", "peak_near", "peak_far")]
+    + [f"edge_echo_{k}_{a}" for a in ("x", "y") for k in ("near", "far")]
     + [f"detail_{k}_{a}" for a in ("x", "y") for k in ("periodicity", "depth")]
     + ["noise"]
     + [f"brisque_{i}" for i in range(36)]
@@ -252,7 +316,8 @@ def hiq_features(image) -> np.ndarray:
 
     Seams/blocking and periodic intensity patterns are measured on the image
     as given (the pitch is found on it); blur, detail that repeats with the
-    micro-images, ghosting, repeated content, noise and the
+    micro-images, ghosting, repeated content (autocorrelation and cepstral
+    echoes, doubled edges), noise and the
     natural-scene statistics on the image reduced by an integer factor to
     about :data:`WORK_HEIGHT` lines.  Gray = mean of the 8-bit levels of the
     channels (``im2uint8``), so an 8-bit PNG read as float rates as its
@@ -282,8 +347,8 @@ def hiq_features(image) -> np.ndarray:
                          "image structure to rate, check that the right file was given")
     g64 = g.astype(np.float64)
     feats = (_periodic_features(g64) + _sharpness_features(small) + _ghost_features(small)
-             + _echo_features(small) + _detail_period_features(small) + _noise_feature(small)
-             + _nss_features(small))
+             + _echo_features(small) + _cepstral_features(small) + _edge_echo_features(small)
+             + _detail_period_features(small) + _noise_feature(small) + _nss_features(small))
     return np.asarray(feats, np.float64)
 
 
@@ -340,11 +405,12 @@ def hiq(image) -> float:
     all-in-focus ground truth, from the distortions extractions have
     (:func:`hiq_features`): patch seams and blocking at the pitch the image
     shows, honeycomb and vignetting patterns, blur relative to the image's
-    own sharpest regions, ghosting (doubled edges), noise and natural-scene
-    statistics.  The model (``data/hiq_model.npz``, 500 regression trees of
-    depth 3) is gradient-boosted on holo2d's synthetic scenes within each
+    own sharpest regions, ghosting (doubled edges, echoes in the cepstrum),
+    noise and natural-scene statistics.  The model (``data/hiq_model.npz``, the mean of three
+    gradient-boosted models of 500 regression trees of depth 3) is boosted on
+    holo2d's synthetic scenes within each scene, on SSIM standardised per
     scene (fixed effects: it learns how the extractions of one scene differ,
-    not how scenes differ) and then scaled to SSIM (``tools/train_hiq.py``,
+    not how scenes differ, every scene weighing alike) and then scaled to SSIM (``tools/train_hiq.py``,
     cross-validated by scene: docs/metrics.md).  Values lie about in 0-1;
     they are meant to *rank* extractions of one scene (as the thesis ranks
     methods), not to compare different scenes.
