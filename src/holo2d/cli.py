@@ -407,6 +407,8 @@ def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, r
         results.append((path, ex.image))
         if ex.patch_map is not None and pmap is None:
             pmap = ex.patch_map
+    camera = lf.camera
+    del lf  # the 4D view is not needed to write: its memory is free for the encoder
     if stereo is not None and (side_by_side or anaglyph):
         left, right = results[0][1], results[1][1]
         if side_by_side:
@@ -422,7 +424,7 @@ def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, r
         for path in write_patch_map(patch_map, pmap, results[0][1].shape[:2], inputs=[raw]):
             click.echo(str(path))
     if save_camera:
-        lf.camera.save(save_camera)
+        camera.save(save_camera)
 
 
 def _camera(opts):

@@ -22,7 +22,8 @@ from holo2d.errors import InputError
 
 READ_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
 WRITE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp")
-#: zlib settings of written PNGs: level 4 with the run-length strategy (Z_RLE, after
+#: zlib settings of PNGs written by libpng, where imagecodecs has no zlib-ng (else
+#: :func:`holo2d.png.encode` writes them): level 4 with the run-length strategy (Z_RLE, after
 #: PNG's row filters) encodes 2-6x faster than the default level 6 and gives
 #: smaller files on every image measured (docs/benchmarks.md, "Whole command and video").
 PNG_LEVEL = 4
@@ -125,7 +126,10 @@ def _decode(path: Path, as_float: bool = False) -> np.ndarray:
             if w == 0 or h == 0:
                 raise InputError(f"cannot use '{path}': image is empty ({w}x{h} px)")
             if as_float:
-                image = _png_to_float(data, header)
+                from holo2d import png
+                image = png.read_float(data)   # zlib-ng + compiled unfiltering
+                if image is None:
+                    image = _png_to_float(data, header)
                 if image is not None:
                     return image
         return imagecodecs.png_decode(data)
@@ -329,6 +333,9 @@ def encode_image(image, suffix: str, bits: int = 8) -> bytes:
     q = quantise(image, bits)
     if suffix == ".png":
         import imagecodecs
+        if imagecodecs.ZLIBNG.available:   # Up filter + zlib-ng: 40 % faster (holo2d.png)
+            from holo2d import png
+            return png.encode(q)
         return imagecodecs.png_encode(q, level=PNG_LEVEL, strategy=PNG_STRATEGY,
                                       filter=PNG_FILTER)
     if suffix in (".tif", ".tiff"):

@@ -1,0 +1,166 @@
+# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True, initializedcheck=False
+"""Compiled core of :mod:`holo2d.png`: PNG row filters (ISO/IEC 15948, §9).
+
+Reading, each row's filter (None, Sub, Up, Average, Paeth) is undone and the
+row's samples are written as float32 in [0, 1] (``v / 255`` or ``v /
+65535``: :func:`holo2d.io.to_float`'s values), one pass over the inflated
+data.  Writing, every row gets the Up filter (its bytes minus the row
+above's), computed from the big-endian samples, one pass.
+"""
+from libc.string cimport memcpy, memset
+
+
+cdef inline int _iabs(int x) noexcept nogil:
+    return x if x >= 0 else -x
+
+
+cdef inline unsigned char _paeth(int a, int b, int c) noexcept nogil:
+    """The Paeth predictor of §9.4: the one of a (left), b (up), c (up-left) nearest a + b - c."""
+    cdef int pa = _iabs(b - c)
+    cdef int pb = _iabs(a - c)
+    cdef int pc = _iabs(a + b - 2 * c)
+    if pa <= pb and pa <= pc:
+        return <unsigned char>a
+    return <unsigned char>(b if pb <= pc else c)
+
+
+cdef extern from *:
+    """
+    /* The Paeth reconstruction of one row (ISO/IEC 15948 §9.4), branch-free, with the
+       bytes per pixel a compile-time constant: the BPP bytes of a pixel are independent
+       of each other (only the pixel to the left is needed), so the compiler keeps them
+       in registers side by side. */
+    static inline unsigned char holo2d_paeth(int a, int b, int c) {
+        int p = b - c, q = a - c;
+        int pa = p < 0 ? -p : p, pb = q < 0 ? -q : q, pc = p + q < 0 ? -(p + q) : p + q;
+        int bc = pb <= pc ? b : c;
+        return (unsigned char)(pa <= pb && pa <= pc ? a : bc);
+    }
+    #define HOLO2D_PAETH_ROW(BPP)                                                        \
+    static void holo2d_paeth_row_##BPP(unsigned char *cur, const unsigned char *prev,   \
+                                       Py_ssize_t n) {                                  \
+        Py_ssize_t i, k;                                                                \
+        for (k = 0; k < BPP && k < n; k++) cur[k] = (unsigned char)(cur[k] + prev[k]); \
+        for (i = BPP; i + BPP <= n; i += BPP)                                           \
+            for (k = 0; k < BPP; k++)                                                   \
+                cur[i + k] = (unsigned char)(cur[i + k] + holo2d_paeth(                 \
+                    cur[i + k - BPP], prev[i + k], prev[i + k - BPP]));                 \
+    }
+    HOLO2D_PAETH_ROW(1)
+    HOLO2D_PAETH_ROW(2)
+    HOLO2D_PAETH_ROW(3)
+    HOLO2D_PAETH_ROW(6)
+    """
+    void holo2d_paeth_row_1(unsigned char *cur, const unsigned char *prev, Py_ssize_t n) noexcept nogil
+    void holo2d_paeth_row_2(unsigned char *cur, const unsigned char *prev, Py_ssize_t n) noexcept nogil
+    void holo2d_paeth_row_3(unsigned char *cur, const unsigned char *prev, Py_ssize_t n) noexcept nogil
+    void holo2d_paeth_row_6(unsigned char *cur, const unsigned char *prev, Py_ssize_t n) noexcept nogil
+
+
+cdef int _unfilter_row(unsigned char *cur, const unsigned char *prev, Py_ssize_t n, int bpp,
+                       int ft) noexcept nogil:
+    """Undo filter ``ft`` of one row in place (``prev``: the row above, unfiltered)."""
+    cdef Py_ssize_t i
+    if ft == 0:
+        return 0
+    if ft == 1:
+        for i in range(bpp, n):
+            cur[i] = <unsigned char>(cur[i] + cur[i - bpp])
+    elif ft == 2:
+        for i in range(n):
+            cur[i] = <unsigned char>(cur[i] + prev[i])
+    elif ft == 3:
+        for i in range(bpp):
+            cur[i] = <unsigned char>(cur[i] + (prev[i] >> 1))
+        for i in range(bpp, n):
+            cur[i] = <unsigned char>(cur[i] + ((cur[i - bpp] + prev[i]) >> 1))
+    elif ft == 4 and bpp in (1, 2, 3, 6):  # rows are whole pixels: n % bpp == 0
+        if bpp == 1:
+            holo2d_paeth_row_1(cur, prev, n)
+        elif bpp == 2:
+            holo2d_paeth_row_2(cur, prev, n)
+        elif bpp == 3:
+            holo2d_paeth_row_3(cur, prev, n)
+        else:
+            holo2d_paeth_row_6(cur, prev, n)
+    elif ft == 4:
+        for i in range(bpp):
+            cur[i] = <unsigned char>(cur[i] + prev[i])  # Paeth(0, b, 0) = b
+        for i in range(bpp, n):
+            cur[i] = <unsigned char>(cur[i] + _paeth(cur[i - bpp], prev[i], prev[i - bpp]))
+    else:
+        return -1
+    return 0
+
+
+def unfilter_to_float(const unsigned char[::1] data, Py_ssize_t offset, float[::1] out,
+                      Py_ssize_t height, Py_ssize_t row_bytes, int bpp, int depth):
+    """Undo the row filters of ``data[offset:]`` and write the samples into ``out`` as float32.
+
+    ``data`` holds ``height`` rows of a filter-type byte and ``row_bytes``
+    bytes (8- or 16-bit big-endian samples, ``bpp`` bytes per pixel).  It may
+    be the bytes of ``out`` itself, with the rows in its tail: each row is
+    copied out before its floats are written, and the floats of row ``y``
+    end before the bytes of row ``y + 1`` begin.  Returns -1, or the first
+    row whose filter type is unknown.
+    """
+    cdef Py_ssize_t per = row_bytes if depth == 8 else row_bytes // 2
+    cdef unsigned char[::1] rows = bytearray(2 * row_bytes + 2)
+    cdef unsigned char *prev = &rows[0]
+    cdef unsigned char *cur = &rows[row_bytes + 1]
+    cdef unsigned char *tmp
+    cdef const unsigned char *src = &data[0]
+    cdef float *dst = &out[0]
+    cdef Py_ssize_t y, i, k, bad = -1
+    cdef int ft
+    cdef float top = 255.0 if depth == 8 else 65535.0
+    with nogil:
+        memset(prev, 0, row_bytes)
+        for y in range(height):
+            k = offset + y * (row_bytes + 1)
+            ft = src[k]
+            memcpy(cur, src + k + 1, row_bytes)
+            if _unfilter_row(cur, prev, row_bytes, bpp, ft) < 0:
+                bad = y
+                break
+            if depth == 8:
+                for i in range(per):
+                    dst[y * per + i] = <float>cur[i] / top
+            else:
+                for i in range(per):
+                    dst[y * per + i] = <float>((cur[2 * i] << 8) | cur[2 * i + 1]) / top
+            tmp = prev
+            prev = cur
+            cur = tmp
+    return bad
+
+
+def up_filter_16(const unsigned short[:, ::1] rows, const unsigned short[::1] above,
+                 unsigned char[:, ::1] out):
+    """Rows of 16-bit samples as PNG rows with the Up filter: ``out[y] = 2, bytes - bytes above``.
+
+    ``rows`` (n, m) native-endian samples, ``above`` the row before the first
+    (zeros for the image's first row); ``out`` (n, 2 m + 1).  The samples are
+    written big-endian, as PNG stores them.
+    """
+    cdef Py_ssize_t n = rows.shape[0], m = rows.shape[1], y, i
+    cdef unsigned short v, p
+    with nogil:
+        for y in range(n):
+            out[y, 0] = 2
+            for i in range(m):
+                v = rows[y, i]
+                p = above[i] if y == 0 else rows[y - 1, i]
+                out[y, 1 + 2 * i] = <unsigned char>((v >> 8) - (p >> 8))
+                out[y, 2 + 2 * i] = <unsigned char>((v & 0xFF) - (p & 0xFF))
+
+
+def up_filter_8(const unsigned char[:, ::1] rows, const unsigned char[::1] above,
+                unsigned char[:, ::1] out):
+    """Rows of 8-bit samples as PNG rows with the Up filter: ``out[y] = 2, bytes - bytes above``."""
+    cdef Py_ssize_t n = rows.shape[0], m = rows.shape[1], y, i
+    with nogil:
+        for y in range(n):
+            out[y, 0] = 2
+            for i in range(m):
+                out[y, 1 + i] = <unsigned char>(rows[y, i] - (above[i] if y == 0 else rows[y - 1, i]))

@@ -1,0 +1,85 @@
+"""holo2d.png against libpng (imagecodecs) and Pillow: the same pixels both ways."""
+import io
+import zlib
+
+import imagecodecs
+import numpy as np
+import pytest
+from PIL import Image
+
+from holo2d import png
+from holo2d.io import read_image, to_float, write_image
+
+# libpng's filter flags: None, Sub, Up, Average, Paeth, and its adaptive choice among all five
+FILTERS = {"none": 8, "sub": 16, "up": 32, "average": 64, "paeth": 128, "adaptive": 248}
+
+
+def images():
+    rng = np.random.default_rng(0)
+    for dtype in (np.uint8, np.uint16):
+        top = np.iinfo(dtype).max
+        for shape in ((1, 1), (7, 5), (64, 97), (2, 3, 3), (33, 40, 3)):
+            yield rng.integers(0, top + 1, shape, dtype=dtype)
+            yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
+            smooth = ((np.sin(xx / 7.0) * np.cos(yy / 5.0) + 1) / 2 * top).astype(dtype)
+            yield smooth[..., None].repeat(3, -1) if len(shape) == 3 else smooth
+
+
+@pytest.mark.parametrize("q", list(images()), ids=lambda q: f"{q.dtype}-{'x'.join(map(str, q.shape))}")
+def test_encode_gives_the_pixels_back_to_libpng_and_pillow(q):
+    data = png.encode(q)
+    np.testing.assert_array_equal(imagecodecs.png_decode(data), q)
+    if not (q.dtype == np.uint16 and q.ndim == 3):  # Pillow reads 16-bit RGB as 8-bit
+        np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(data))), q)
+
+
+@pytest.mark.parametrize("name", FILTERS)
+@pytest.mark.parametrize("q", list(images())[::3], ids=lambda q: f"{q.dtype}-{'x'.join(map(str, q.shape))}")
+def test_read_float_is_to_float_of_libpng_for_every_row_filter(q, name):
+    data = imagecodecs.png_encode(q, level=6, filter=FILTERS[name])
+    got = png.read_float(data)
+    assert got is not None
+    want = to_float(imagecodecs.png_decode(data))
+    assert got.dtype == np.float32 and got.shape == want.shape
+    np.testing.assert_array_equal(got, want)
+
+
+def test_other_layouts_and_broken_streams_are_left_to_libpng():
+    rgba = np.zeros((4, 5, 4), np.uint8)
+    gray = np.arange(20, dtype=np.uint8).reshape(4, 5)
+    buf = io.BytesIO()
+    Image.fromarray(gray).convert("P").save(buf, format="PNG")
+    palette = buf.getvalue()
+    buf = io.BytesIO()
+    Image.fromarray(gray).save(buf, format="PNG", transparency=3)   # a tRNS chunk
+    transparent = buf.getvalue()
+    good = png.encode(np.arange(600, dtype=np.uint16).reshape(20, 30))
+    cut = good[:len(good) // 2]
+    corrupt = bytearray(good)
+    corrupt[60] ^= 0xFF
+    for data in (imagecodecs.png_encode(rgba), palette, transparent, cut, bytes(corrupt),
+                 b"not a png"):
+        assert png.read_float(data) is None
+
+
+def test_encoded_chunks_have_valid_crcs_and_one_stream():
+    data = png.encode(np.full((300, 400, 3), 7, np.uint8))
+    pos, kinds, stream = 8, [], b""
+    while pos < len(data):
+        n = int.from_bytes(data[pos:pos + 4], "big")
+        kind, body = data[pos + 4:pos + 8], data[pos + 8:pos + 8 + n]
+        assert int.from_bytes(data[pos + 8 + n:pos + 12 + n], "big") == zlib.crc32(kind + body)
+        kinds.append(kind)
+        stream += body if kind == b"IDAT" else b""
+        pos += 12 + n
+    assert kinds[0] == b"IHDR" and kinds[-1] == b"IEND"
+    assert len(zlib.decompress(stream)) == 300 * (400 * 3 + 1)
+
+
+def test_read_image_and_write_image_use_it(tmp_path):
+    q = np.random.default_rng(1).integers(0, 65536, (40, 50, 3), dtype=np.uint16)
+    path = tmp_path / "a.png"
+    path.write_bytes(imagecodecs.png_encode(q, filter=FILTERS["adaptive"]))
+    np.testing.assert_array_equal(read_image(path), to_float(q))
+    write_image(tmp_path / "b.png", q, bits=16)
+    np.testing.assert_array_equal(imagecodecs.png_decode((tmp_path / "b.png").read_bytes()), q)
