@@ -71,6 +71,11 @@ def test_periodic_seam_agrees_with_the_camera_seam_index(photo):
 def test_features_have_their_names_and_the_model_matches(photo):
     f = hiq_features(photo)
     assert f.shape == (len(FEATURE_NAMES),) and np.isfinite(f).all()
+    tiles = _tiles(photo, 20, 3)
+    seam = hiq_features(tiles)[FEATURE_NAMES.index("seam_index")]
+    gray = np.floor(tiles * 255 + 0.5).mean(axis=2) / 255        # hiq's gray (8-bit levels)
+    assert seam == pytest.approx(np.log(periodic_seam(gray)["index"]), rel=1e-6)
+    assert seam > np.log(1.5) and f[FEATURE_NAMES.index("seam_index")] < np.log(1.1)
     model = load_model()
     assert [str(n) for n in model["names"]] == list(FEATURE_NAMES)
     assert model["feature"].max() < len(FEATURE_NAMES)

@@ -20,7 +20,7 @@ from holo2d.errors import InputError
 from holo2d.metrics._input import check_image, check_not_constant
 from holo2d.metrics._matlab import im2uint8
 from holo2d.metrics._model import _path
-from holo2d.metrics.seam import _boundary_phase, detect_period, PROMINENCE_MIN
+from holo2d.metrics.seam import _boundary_phase, detect_period, periodic_seam, PROMINENCE_MIN
 
 __all__ = ["hiq", "hiq_features", "FEATURE_NAMES", "MIN_SIZE", "WORK_HEIGHT"]
 
@@ -33,7 +33,7 @@ MIN_SIZE = 32
 _BLOCK = 16
 _GHOST_LAGS = 24
 #: bump when the features change (the training cache is keyed by it)
-FEATURE_VERSION = 3
+FEATURE_VERSION = 4
 _ECHO_LAGS = 40
 #: quefrencies (px) of the cepstral echo features, split into near and far shifts
 _CEPS_NEAR, _CEPS_FAR = (2, 8), (9, 24)
@@ -78,6 +78,17 @@ def _periodic_features(g: np.ndarray) -> list:
             seam, pattern = 1.0, 0.0
         feats += [np.log(seam), np.log1p(max(prom, 0.0)), np.log(pattern + 1e-6)]
     return feats
+
+
+def _seam_index_feature(g: np.ndarray) -> list:
+    """The periodic seam index (:func:`holo2d.metrics.seam.periodic_seam`), log, at most 1000.
+
+    Its pitch search (up to an eighth of the shorter side, refined period and
+    phase) finds the seams of single-patch extractions on staggered (hex)
+    grids where the per-axis search of :func:`_periodic_features` (up to a
+    quarter, whole period) can lock onto another repetition.
+    """
+    return [float(np.log(min(periodic_seam(g)["index"], 1e3)))]
 
 
 def _sharpness_features(g: np.ndarray) -> list:
@@ -280,6 +291,7 @@ def _nss_features(g: np.ndarray) -> list:
 
 FEATURE_NAMES = (
     [f"{k}_{a}" for a in ("x", "y") for k in ("seam", "periodicity", "pattern")]
+    + ["seam_index"]
     + ["sharp_p90", "sharp_median", "sharp_ratio", "blurred_share", "sharp2_p90",
        "sharp2_median", "sharp2_ratio", "band_1", "band_2", "band_4", "band_8", "gradient",
        "laplacian", "fine_over_band", "contrast"]
@@ -314,8 +326,8 @@ def _gray(image, what="hiq") -> np.ndarray:
 def hiq_features(image) -> np.ndarray:
     """The features of :func:`hiq` (names in :data:`FEATURE_NAMES`).
 
-    Seams/blocking and periodic intensity patterns are measured on the image
-    as given (the pitch is found on it); blur, detail that repeats with the
+    Seams/blocking (also as the periodic seam index) and periodic intensity
+    patterns are measured on the image as given (the pitch is found on it); blur, detail that repeats with the
     micro-images, ghosting, repeated content (autocorrelation and cepstral
     echoes, doubled edges), noise and the
     natural-scene statistics on the image reduced by an integer factor to
@@ -346,7 +358,7 @@ def hiq_features(image) -> np.ndarray:
         raise InputError("image is constant once reduced to the rating scale; hiq needs "
                          "image structure to rate, check that the right file was given")
     g64 = g.astype(np.float64)
-    feats = (_periodic_features(g64) + _sharpness_features(small) + _ghost_features(small)
+    feats = (_periodic_features(g64) + _seam_index_feature(g64) + _sharpness_features(small) + _ghost_features(small)
              + _echo_features(small) + _cepstral_features(small) + _edge_echo_features(small)
              + _detail_period_features(small) + _noise_feature(small) + _nss_features(small))
     return np.asarray(feats, np.float64)
