@@ -77,7 +77,8 @@ paths = sorted(frames.glob("*.png"))
 t, c = time.perf_counter(), cpu()
 for p in paths:
     lf = api.prepare(read_image(p), cam)
-    write_image(out / "serial" / p.name, api.render(lf).image)  # the default, as the sequence
+    # the sequence's defaults: the default method, 1080 lines, cropped
+    write_image(out / "serial" / p.name, api.render(lf, height=1080, fit="crop").image)
 serial = (time.perf_counter() - t) / len(paths)
 serial_cpu = (cpu() - c) / len(paths)
 same = all((out / "serial" / p.name).read_bytes() == (out / "pipelined" / p.name).read_bytes()
