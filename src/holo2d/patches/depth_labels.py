@@ -27,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from holo2d.errors import InputError
+from holo2d.medians import nanmedian
 from holo2d.patches.similarity import NEIGHBOURS, similarity_map
 
 __all__ = ["dme_template_size", "series_peak", "match_disparity", "fill_unreliable",
@@ -211,7 +212,7 @@ def fill_unreliable(values: np.ndarray, reliable: np.ndarray, default: float) ->
         stack = np.stack([pad[1 + dl:1 + dl + L, 1 + dk:1 + dk + K]
                           for dl in (-1, 0, 1) for dk in (-1, 0, 1) if (dl, dk) != (0, 0)])
         hole = ~np.isfinite(v) & np.isfinite(stack).any(axis=0)
-        v[hole] = np.nanmedian(stack[:, hole], axis=0)      # every column has a finite value
+        v[hole] = nanmedian(stack[:, hole], axis=0)      # every column has a finite value
     return v
 
 

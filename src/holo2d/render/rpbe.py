@@ -45,6 +45,7 @@ import numpy as np
 from holo2d import threads
 from holo2d.camera import LightField
 from holo2d.errors import InputError
+from holo2d.medians import nanmedian
 from holo2d.methods import register
 from holo2d.render import _rpbe
 
@@ -136,7 +137,7 @@ def subpixel_patch_sizes(theta: np.ndarray):
         import warnings
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            med = np.nanmedian(theta, axis=-1)
+            med = nanmedian(theta, axis=-1)
         conf = np.nan_to_num(peak - med, nan=0.0)
     return q, conf, interior
 
@@ -180,9 +181,9 @@ def regularise_patch_sizes(q: np.ndarray, confidence: np.ndarray, interior: np.n
 
     q = np.asarray(q, np.float64)
     reliable = np.isfinite(q) & interior & (confidence >= min_confidence)
-    default = float(np.nanmedian(q)) if np.isfinite(q).any() else 1.0
+    default = float(nanmedian(q)) if np.isfinite(q).any() else 1.0
     filled = fill_unreliable(q, reliable, default)
-    med = np.median(_neighbourhoods(filled), axis=(-2, -1))
+    med = nanmedian(_neighbourhoods(filled), axis=(-2, -1))  # filled: no NaN
     out = np.where(np.abs(filled - med) > outlier, med, filled)
     return out, reliable
 
