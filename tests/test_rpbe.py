@@ -201,3 +201,16 @@ def test_streaming_the_depth_edges_in_bands_changes_no_value(monkeypatch):
     monkeypatch.setattr(module, "_BAND_VALUES", 1)
     monkeypatch.setattr(module, "_BAND_MIN", 7)  # bands of 7 rows, the last one shorter
     np.testing.assert_array_equal(rpbe(lf), res.image)
+
+
+def test_prepare_takes_an_owned_image_without_a_copy():
+    from holo2d import api
+    s, _ = scene("plane", grid="square", aperture=0.0, pitch=28.0, micro_images=(14, 10))
+    image = np.ascontiguousarray(s.raw, np.float32)
+    kept = image.copy()
+    copied = api.prepare(image, s.camera)
+    owned = api.prepare(image, s.camera, owned=True)
+    assert not np.shares_memory(copied.image, image) and np.shares_memory(owned.image, image)
+    np.testing.assert_array_equal(owned.data, copied.data)
+    np.testing.assert_array_equal(api.render(owned).image, api.render(copied).image)
+    np.testing.assert_array_equal(image, kept)  # never written into

@@ -36,7 +36,7 @@ def _as_image(image) -> np.ndarray:
     return to_float(image)
 
 
-def prepare(image, camera: Camera | None = None) -> LightField:
+def prepare(image, camera: Camera | None = None, *, owned: bool = False) -> LightField:
     """Pre-process a raw image (thesis §4.2.1) and build its 4D view.
 
     Parameters
@@ -46,12 +46,18 @@ def prepare(image, camera: Camera | None = None) -> LightField:
     camera : Camera, optional
         The micro-lens grid.  Without one, it is detected with
         :func:`holo2d.calibrate.calibrate` (future work §7.2.1).
+    owned : bool
+        ``image`` is a float32 image that :func:`read` returned and that the
+        caller hands over: it is used as it is, not converted into a copy (the
+        copy of a 6000 x 3996 RGB raw is 0.27 GiB and 0.3-0.6 s).  The 4D view
+        may then share its memory; holo2d never writes into it.
 
     Returns
     -------
     LightField
     """
-    image = _as_image(image)
+    if not (owned and isinstance(image, np.ndarray) and image.dtype == np.float32):
+        image = _as_image(image)
     if camera is None:
         camera = detect_camera(image)
     camera.validate(image.shape)

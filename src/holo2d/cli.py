@@ -386,8 +386,8 @@ def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, r
     image = api.read(raw)
     cam = _camera(opts)
     gain = _gain(image, exposure)
-    lf = api.prepare(image, cam)
-    del image  # the 4D view holds what is needed: a big raw is not kept twice
+    lf = api.prepare(image, cam, owned=True)  # read's own float image: no copy
+    del image  # the 4D view holds what is needed
     log.info("camera: %s", lf.camera.to_dict())
     log.info("%d x %d complete micro-images of %d x %d samples", *lf.grid_shape[::-1],
              *lf.samples[::-1])

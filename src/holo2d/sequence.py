@@ -309,7 +309,7 @@ def _render_frames(frames, src, done, work, camera, method, views, bits, to_vide
                                  f"({len(src)}); re-mux it (ffmpeg -i IN -c copy OUT)")
             name = src.names[index]
             try:
-                lf = api.prepare(frame, camera)
+                lf = api.prepare(frame, camera, owned=True)  # each frame read afresh
                 for tag, pov in views:
                     image = api.render(lf, method, pov=pov, **render_options).image
                     if to_video and size is not None and image.shape[:2] != size:
