@@ -33,8 +33,7 @@ PNG_STRATEGY = 3
 #: encoding; files within 2 % of the adaptive ones' size (a 6008x3996 8-bit output:
 #: +1 byte of 13.75 MB; 16-bit raws: -0.1 % to +2 %)
 PNG_FILTER = 128
-#: elements converted per step by :func:`to_float` and :func:`quantise` (their float
-#: temporaries stay this small)
+#: elements converted per step by :func:`quantise` (its float temporaries stay this small)
 CHUNK = 1 << 20
 
 __all__ = ["read_image", "write_image", "read_sequence", "sequence_paths",
@@ -79,40 +78,6 @@ def _png_header(data: bytes):
             data[24], data[25], data[28])
 
 
-def _png_to_float(data: bytes, header) -> np.ndarray | None:
-    """Decode a gray or RGB 8/16-bit PNG straight into its ``float32`` image, or None.
-
-    The same values as ``to_float(imagecodecs.png_decode(data))`` without the
-    integer image beside the float one: the integers are decoded into the
-    last bytes of the float buffer and divided, a chunk at a time from the
-    front, into its first bytes.  Element ``i`` of ``n`` lands at byte
-    ``4 i``, below the bytes ``(4 - b) n + b j``, ``j > i``, of the integers
-    still to read (``b`` bytes each), so a chunk, copied first, never
-    overwrites one.  Other PNGs (palette, alpha, under 8 bits): None.
-    """
-    import imagecodecs
-    w, h, depth, colour, _ = header
-    if depth not in (8, 16) or colour not in (0, 2):
-        return None
-    shape = (h, w, 3) if colour == 2 else (h, w)
-    itype = np.uint8 if depth == 8 else np.uint16
-    out = np.empty(shape, np.float32)
-    n = out.size
-    flat = out.reshape(-1)
-    ints = flat.view(itype)[(4 // np.dtype(itype).itemsize - 1) * n:]
-    try:
-        raw = imagecodecs.png_decode(data, out=ints.reshape(shape))
-    except Exception:      # another layout (a tRNS chunk, ...) or corrupt: the caller decodes
-        return None
-    if not np.shares_memory(raw, out) or raw.shape != shape or raw.dtype != itype:
-        return None
-    top = np.float32(np.iinfo(itype).max)
-    for i in range(0, n, CHUNK):
-        j = min(n, i + CHUNK)
-        np.divide(ints[i:j].copy(), top, out=flat[i:j], dtype=np.float32)
-    return out
-
-
 def _decode(path: Path, as_float: bool = False) -> np.ndarray:
     """The file's pixels: its integers, or (``as_float``, gray or RGB 8/16-bit PNGs
     only) already the ``float32`` image of :func:`to_float`."""
@@ -125,11 +90,9 @@ def _decode(path: Path, as_float: bool = False) -> np.ndarray:
             w, h = header[:2]
             if w == 0 or h == 0:
                 raise InputError(f"cannot use '{path}': image is empty ({w}x{h} px)")
-            if as_float:
+            if as_float:  # gray/RGB 8/16-bit: straight into float32 (zlib-ng, compiled filters)
                 from holo2d import png
-                image = png.read_float(data)   # zlib-ng + compiled unfiltering
-                if image is None:
-                    image = _png_to_float(data, header)
+                image = png.read_float(data)
                 if image is not None:
                     return image
         return imagecodecs.png_decode(data)
@@ -189,7 +152,7 @@ def read_image(path) -> np.ndarray:
                          f"{path.suffix.lstrip('.').upper()} image; "
                          "re-export or re-download the file") from None
     if raw.dtype == np.float32 and path.suffix.lower() == ".png":
-        return raw                 # converted while decoding (:func:`_png_to_float`)
+        return raw                 # converted while decoding (:func:`holo2d.png.read_float`)
     try:
         return to_float(raw)
     except InputError as exc:

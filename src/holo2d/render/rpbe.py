@@ -133,11 +133,8 @@ def subpixel_patch_sizes(theta: np.ndarray):
 
     theta = np.asarray(theta, np.float64)
     q, peak, interior = series_peak(theta, subpixel=True)
+    med = nanmedian(theta, axis=-1)  # NaN for an all-NaN series, silently
     with np.errstate(invalid="ignore"):
-        import warnings
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            med = nanmedian(theta, axis=-1)
         conf = np.nan_to_num(peak - med, nan=0.0)
     return q, conf, interior
 
