@@ -6,7 +6,7 @@ import pytest
 
 from holo2d import api
 from holo2d.errors import InputError
-from holo2d.io import CHUNK, PNG_FILTER, encode_image, quantise, read_image, to_float
+from holo2d.io import CHUNK, encode_image, quantise, read_image, to_float
 from holo2d.preprocess import WHITE_SAMPLES, exposure_gain, linear_percentile, white_point
 from holo2d.render import plenoptic1
 from holo2d.render.plenoptic1 import (P1_MAX_SAMPLES, SCORE_MICRO_IMAGES, detect_optics,
@@ -76,13 +76,12 @@ def test_quantise_in_chunks_is_the_one_pass_rounding(bits, shape):
         quantise(a, bits)
 
 
-def test_png_output_is_lossless_and_paeth_filtered():
+def test_png_output_is_lossless():
     rng = np.random.default_rng(6)
     img = rng.random((40, 50, 3)).astype(np.float32)
     for bits in (8, 16):
         data = encode_image(img, ".png", bits)
         np.testing.assert_array_equal(imagecodecs.png_decode(data), _old_quantise(img, bits))
-    assert PNG_FILTER == imagecodecs.PNG.FILTER.PAETH
 
 
 def test_linear_percentile_is_numpys():

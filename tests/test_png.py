@@ -83,3 +83,38 @@ def test_read_image_and_write_image_use_it(tmp_path):
     np.testing.assert_array_equal(read_image(path), to_float(q))
     write_image(tmp_path / "b.png", q, bits=16)
     np.testing.assert_array_equal(imagecodecs.png_decode((tmp_path / "b.png").read_bytes()), q)
+
+
+@pytest.mark.parametrize("q", [np.random.default_rng(3).integers(0, 256, (90, 70, 3), dtype=np.uint8),
+                               np.random.default_rng(4).integers(0, 65536, (61, 33), dtype=np.uint16)],
+                         ids=["rgb8", "gray16"])
+def test_strips_join_into_one_stream_with_the_same_bytes_for_any_thread_count(q, monkeypatch):
+    from holo2d import threads
+    monkeypatch.setattr(png, "STRIP", 1000)         # many strips, some of a single row
+    outputs = []
+    for n in (1, 2, 3):
+        with threads.limited(n):
+            outputs.append(png.encode(q))
+    assert outputs[0] == outputs[1] == outputs[2]
+    np.testing.assert_array_equal(imagecodecs.png_decode(outputs[0]), q)
+    np.testing.assert_array_equal(png.read_float(outputs[0]), to_float(q))
+    monkeypatch.setattr(png, "STRIP", 1 << 30)      # one strip: the same pixels
+    np.testing.assert_array_equal(imagecodecs.png_decode(png.encode(q)), q)
+
+
+@pytest.mark.parametrize("name", ["sub", "paeth", "adaptive"])
+def test_read_float_in_many_small_bands_and_pieces_is_libpngs(name, monkeypatch):
+    monkeypatch.setattr(png, "_BAND", 300)          # bands of one or a few rows
+    monkeypatch.setattr(png, "_PIECE", 77)          # the stream handed over in tiny pieces
+    q = np.random.default_rng(5).integers(0, 65536, (45, 38, 3), dtype=np.uint16)
+    data = imagecodecs.png_encode(q, level=6, filter=FILTERS[name])
+    np.testing.assert_array_equal(png.read_float(data), to_float(q))
+
+
+def test_a_stream_with_more_rows_than_the_header_says_is_refused():
+    q = np.arange(200, dtype=np.uint8).reshape(10, 20)
+    data = png.encode(q)
+    short = bytearray(data)
+    short[20:24] = (5).to_bytes(4, "big")           # IHDR height 5 of 10 rows
+    short[29:33] = zlib.crc32(bytes(short[12:29])).to_bytes(4, "big")
+    assert png.read_float(bytes(short)) is None

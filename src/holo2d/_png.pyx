@@ -94,29 +94,33 @@ cdef int _unfilter_row(unsigned char *cur, const unsigned char *prev, Py_ssize_t
 
 
 def unfilter_to_float(const unsigned char[::1] data, Py_ssize_t offset, float[::1] out,
-                      Py_ssize_t height, Py_ssize_t row_bytes, int bpp, int depth):
-    """Undo the row filters of ``data[offset:]`` and write the samples into ``out`` as float32.
+                      Py_ssize_t y0, Py_ssize_t y1, Py_ssize_t row_bytes, int bpp, int depth,
+                      unsigned char[::1] state):
+    """Undo the row filters of rows ``y0 <= y < y1`` and write their samples into ``out`` as float32.
 
-    ``data`` holds ``height`` rows of a filter-type byte and ``row_bytes``
-    bytes (8- or 16-bit big-endian samples, ``bpp`` bytes per pixel).  It may
-    be the bytes of ``out`` itself, with the rows in its tail: each row is
-    copied out before its floats are written, and the floats of row ``y``
-    end before the bytes of row ``y + 1`` begin.  Returns -1, or the first
-    row whose filter type is unknown.
+    ``data[offset:]`` holds the image's rows, each a filter-type byte and
+    ``row_bytes`` bytes (8- or 16-bit big-endian samples, ``bpp`` bytes per
+    pixel); only rows ``y0 .. y1 - 1`` are read.  ``data`` may be the bytes of
+    ``out`` itself, with the rows in its tail: each row is copied out before
+    its floats are written, and the floats of row ``y`` end before the bytes
+    of row ``y + 1`` begin.  ``state`` (``2 * row_bytes + 2`` bytes) carries
+    the unfiltered row ``y0 - 1`` in, and row ``y1 - 1`` out, so that bands of
+    rows can be undone as the inflated data arrives (zeros before row 0).
+    Returns -1, or the first row whose filter type is unknown.
     """
     cdef Py_ssize_t per = row_bytes if depth == 8 else row_bytes // 2
-    cdef unsigned char[::1] rows = bytearray(2 * row_bytes + 2)
-    cdef unsigned char *prev = &rows[0]
-    cdef unsigned char *cur = &rows[row_bytes + 1]
+    cdef unsigned char *prev = &state[0]
+    cdef unsigned char *cur = &state[row_bytes + 1]
     cdef unsigned char *tmp
     cdef const unsigned char *src = &data[0]
     cdef float *dst = &out[0]
     cdef Py_ssize_t y, i, k, bad = -1
     cdef int ft
     cdef float top = 255.0 if depth == 8 else 65535.0
+    if state.shape[0] < 2 * row_bytes + 2:
+        raise ValueError("state must hold two rows")
     with nogil:
-        memset(prev, 0, row_bytes)
-        for y in range(height):
+        for y in range(y0, y1):
             k = offset + y * (row_bytes + 1)
             ft = src[k]
             memcpy(cur, src + k + 1, row_bytes)
@@ -132,6 +136,8 @@ def unfilter_to_float(const unsigned char[::1] data, Py_ssize_t offset, float[::
             tmp = prev
             prev = cur
             cur = tmp
+        if prev != &state[0]:
+            memcpy(&state[0], prev, row_bytes)
     return bad
 
 

@@ -22,17 +22,6 @@ from holo2d.errors import InputError
 
 READ_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
 WRITE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp")
-#: zlib settings of PNGs written by libpng, where imagecodecs has no zlib-ng (else
-#: :func:`holo2d.png.encode` writes them): level 4 with the run-length strategy (Z_RLE, after
-#: PNG's row filters) encodes 2-6x faster than the default level 6 and gives
-#: smaller files on every image measured (docs/benchmarks.md, "Whole command and video").
-PNG_LEVEL = 4
-PNG_STRATEGY = 3
-#: the PNG row filter: Paeth on every row (libpng's PNG_FILTER_PAETH) instead of the
-#: adaptive choice among all five, which tries each on every row: 35-45 % faster
-#: encoding; files within 2 % of the adaptive ones' size (a 6008x3996 8-bit output:
-#: +1 byte of 13.75 MB; 16-bit raws: -0.1 % to +2 %)
-PNG_FILTER = 128
 #: elements converted per step by :func:`quantise` (its float temporaries stay this small)
 CHUNK = 1 << 20
 
@@ -90,7 +79,7 @@ def _decode(path: Path, as_float: bool = False) -> np.ndarray:
             w, h = header[:2]
             if w == 0 or h == 0:
                 raise InputError(f"cannot use '{path}': image is empty ({w}x{h} px)")
-            if as_float:  # gray/RGB 8/16-bit: straight into float32 (zlib-ng, compiled filters)
+            if as_float:  # gray/RGB 8/16-bit: straight into float32 (ISA-L, compiled filters)
                 from holo2d import png
                 image = png.read_float(data)
                 if image is not None:
@@ -294,13 +283,9 @@ def encode_image(image, suffix: str, bits: int = 8) -> bytes:
     if suffix == ".bmp" and bits != 8:
         raise InputError("BMP holds 8 bits per channel only; use PNG or TIFF for 16 bits")
     q = quantise(image, bits)
-    if suffix == ".png":
-        import imagecodecs
-        if imagecodecs.ZLIBNG.available:   # Up filter + zlib-ng: 40 % faster (holo2d.png)
-            from holo2d import png
-            return png.encode(q)
-        return imagecodecs.png_encode(q, level=PNG_LEVEL, strategy=PNG_STRATEGY,
-                                      filter=PNG_FILTER)
+    if suffix == ".png":           # Up filter, ISA-L deflate in parallel strips (holo2d.png)
+        from holo2d import png
+        return png.encode(q)
     if suffix in (".tif", ".tiff"):
         import io as _io
         import tifffile

@@ -1,41 +1,57 @@
-"""PNG reading and writing for gray and RGB 8/16-bit images, fast (issue 17).
+"""PNG reading and writing for gray and RGB 8/16-bit images, on both cores (issue 17).
 
 A big raw's whole command spent 1.75 s in libpng's decoding and 1.5 s in its
 encoding (6000 x 3996 RGB, 16 bits), all on one core.  Here the DEFLATE
-stream goes through zlib-ng (``imagecodecs.zlibng_*``, 2-3x faster than
-zlib) and the row filters of ISO/IEC 15948 §9 through the compiled core
+stream goes through ISA-L (``isal.isal_zlib``, Intel's Intelligent Storage
+Acceleration Library; the standard library's :mod:`zlib` where it is not
+installed) and the row filters of ISO/IEC 15948 §9 through the compiled core
 (:mod:`holo2d._png`):
 
-* :func:`read_float` inflates the IDAT data into the tail of the float32
-  image and undoes each row's filter (any of the five) while converting it
-  to ``v / 255`` or ``v / 65535``: the values of
+* :func:`read_float` inflates the IDAT data in a thread, into the tail of the
+  float32 image, while the calling thread undoes each band of rows' filters
+  (any of the five) as soon as it has arrived, converting the samples to
+  ``v / 255`` or ``v / 65535``: the values of
   ``holo2d.io.to_float(imagecodecs.png_decode(data))``, with no integer
-  image beside the float one;
-* :func:`encode` writes every row with the Up filter, deflated at zlib-ng
-  level 2 (smaller and faster than libpng's level 4 with the Paeth filter on
-  the scenes of docs/benchmarks.md).
+  image beside the float one, in the time of the slower of the two;
+* :func:`encode` cuts the image into strips of :data:`STRIP` bytes, gives
+  every row the Up filter and deflates each strip (ISA-L level
+  :data:`LEVEL`) in a pool of threads, each strip ending on a byte boundary
+  (a sync flush) so that the strips join into one zlib stream, as pigz
+  does.  The strips depend on the image alone, so the bytes do not depend on
+  the number of threads.
 
 Only the common layout is handled: colour type 0 or 2, 8 or 16 bits, not
-interlaced, no transparency chunk; for anything else (or a stream zlib-ng
-cannot inflate: corrupt, truncated) :func:`read_float` returns None and the
+interlaced, no transparency chunk; for anything else (or a stream that does
+not inflate: corrupt, truncated) :func:`read_float` returns None and the
 caller decodes with imagecodecs, whose errors name the problem.
 """
 from __future__ import annotations
 
 import struct
+import threading
 import zlib
 
 import numpy as np
 
-__all__ = ["read_float", "encode", "SIGNATURE", "LEVEL"]
+try:
+    from isal import isal_zlib as codec
+except ImportError:  # pragma: no cover - isal is a dependency; the stdlib is the fallback
+    codec = zlib
+
+__all__ = ["read_float", "encode", "SIGNATURE", "LEVEL", "STRIP"]
 
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
-#: zlib-ng compression level of :func:`encode`
-LEVEL = 2
+#: compression level of :func:`encode` (ISA-L's levels are 0-3: level 1 is 2.8x faster than
+#: zlib-ng's level 2 and as small on the scenes of docs/benchmarks.md)
+LEVEL = 1
+#: filtered bytes per strip deflated on its own by :func:`encode`
+STRIP = 1 << 21
 #: bytes per IDAT chunk written
 IDAT_SIZE = 1 << 22
-#: rows filtered per block in :func:`encode`
-_ROWS = 256
+#: inflated bytes per band of rows undone by :func:`read_float`
+_BAND = 1 << 20
+#: compressed bytes handed to the inflater at a time
+_PIECE = 1 << 20
 
 
 def _chunks(data: bytes):
@@ -52,22 +68,52 @@ def _chunks(data: bytes):
         pos = end + 4
 
 
+def _inflate_into(pieces, buf, start, end, progress):
+    """Inflate the zlib stream ``pieces`` into ``buf[start:end]``, reporting as it goes.
+
+    ``progress`` is ``[bytes written, done, ok]`` under its condition
+    ``progress[3]``; a stream longer or shorter than ``end - start`` or
+    corrupt ends with ``ok`` False.
+    """
+    cond = progress[3]
+    pos, ok = start, False
+    try:
+        d = codec.decompressobj()
+        for piece in pieces:
+            for i in range(0, len(piece), _PIECE):
+                tail = piece[i:i + _PIECE]
+                while tail:
+                    chunk = d.decompress(tail, end - pos + 1)
+                    tail = d.unconsumed_tail
+                    if pos + len(chunk) > end:
+                        raise ValueError("more data than the image holds")
+                    buf[pos:pos + len(chunk)] = np.frombuffer(chunk, np.uint8)
+                    pos += len(chunk)
+                    with cond:
+                        progress[0] = pos
+                        cond.notify()
+        ok = pos == end and d.eof
+    except Exception:   # corrupt or truncated: libpng will say what is wrong
+        ok = False
+    finally:
+        with cond:
+            progress[1], progress[2] = True, ok
+            cond.notify()
+
+
 def read_float(data: bytes) -> np.ndarray | None:
     """The float32 image of a gray or RGB 8/16-bit PNG, or None for any other PNG.
 
     The same values as ``to_float(imagecodecs.png_decode(data))``: ``(H, W)``
-    or ``(H, W, 3)``, in [0, 1].
+    or ``(H, W, 3)``, in [0, 1].  The inflating (one thread) and the row
+    filters (this thread) run at the same time, band by band.
     """
-    import imagecodecs
-
     from holo2d import _png
 
     if data[:8] != SIGNATURE or data[12:16] != b"IHDR" or len(data) < 33:
         return None
     w, h, depth, colour, _, _, interlace = struct.unpack(">IIBBBBB", data[16:29])
     if depth not in (8, 16) or colour not in (0, 2) or interlace or w == 0 or h == 0:
-        return None
-    if not imagecodecs.ZLIBNG.available:
         return None
     idat = []
     for kind, start, end in _chunks(data):
@@ -82,25 +128,52 @@ def read_float(data: bytes) -> np.ndarray | None:
     out = np.empty((h, w, 3) if channels == 3 else (h, w), np.float32)
     buf = out.reshape(-1).view(np.uint8)
     offset = buf.size - size            # the filtered rows in the float buffer's tail
-    stream = b"".join(idat)
-    del idat
+    progress = [offset, False, False, threading.Condition()]
+    inflater = threading.Thread(target=_inflate_into, args=(idat, buf, offset, buf.size, progress),
+                                name="holo2d-inflate", daemon=True)
+    inflater.start()
+    state = np.zeros(2 * row_bytes + 2, np.uint8)
+    band = max(1, _BAND // (row_bytes + 1))
+    flat = out.reshape(-1)
+    bad = -1
     try:
-        inflated = imagecodecs.zlibng_decode(stream, out=buf[offset:])
-    except Exception:  # corrupt or truncated: imagecodecs' own decoder says what is wrong
-        return None
-    if len(inflated) != size:
-        return None
-    del stream
-    if _png.unfilter_to_float(buf, offset, out.reshape(-1), h, row_bytes, bpp, depth) >= 0:
-        return None                     # an unknown filter type: let libpng report it
-    return out
+        for y0 in range(0, h, band):
+            y1 = min(h, y0 + band)
+            need = offset + y1 * (row_bytes + 1)
+            cond = progress[3]
+            with cond:
+                while progress[0] < need and not progress[1]:
+                    cond.wait()
+                if progress[0] < need:
+                    return None         # short or corrupt stream
+            bad = _png.unfilter_to_float(buf, offset, flat, y0, y1, row_bytes, bpp, depth, state)
+            if bad >= 0:
+                return None             # an unknown filter type: let libpng report it
+    finally:
+        inflater.join()
+    return out if progress[2] else None
+
+
+def _deflate_strip(flat, above, rows, y0, y1, filt, last):
+    """Up-filter rows ``y0 .. y1 - 1`` into ``rows`` and deflate them (raw, no header).
+
+    Every strip but the last ends with a sync flush (an empty stored block),
+    which leaves the stream on a byte boundary with the strip complete.
+    """
+    filt(flat[y0:y1], above if y0 == 0 else flat[y0 - 1], rows[y0:y1])
+    c = codec.compressobj(LEVEL, zlib.DEFLATED, -15)
+    return c.compress(rows[y0:y1]) + c.flush(zlib.Z_FINISH if last else zlib.Z_SYNC_FLUSH)
 
 
 def encode(q: np.ndarray) -> bytes:
-    """PNG bytes of a gray or RGB ``uint8``/``uint16`` image ``(H, W[, 3])``."""
-    import imagecodecs
+    """PNG bytes of a gray or RGB ``uint8``/``uint16`` image ``(H, W[, 3])``.
 
-    from holo2d import _png
+    Rows with the Up filter, deflated in strips of :data:`STRIP` bytes by up
+    to :func:`holo2d.threads.num_threads` threads, joined into one zlib
+    stream (RFC 1950: a header, the strips, the Adler-32 of all filtered
+    bytes).  The same bytes for any number of threads.
+    """
+    from holo2d import _png, threads
 
     q = np.ascontiguousarray(q)
     h, w = q.shape[:2]
@@ -111,11 +184,20 @@ def encode(q: np.ndarray) -> bytes:
     rows = np.empty((h, m * depth // 8 + 1), np.uint8)
     filt = _png.up_filter_16 if depth == 16 else _png.up_filter_8
     above = np.zeros(m, q.dtype)
-    for y in range(0, h, _ROWS):
-        filt(flat[y:y + _ROWS], above, rows[y:y + _ROWS])
-        above = flat[min(h, y + _ROWS) - 1]
-    stream = imagecodecs.zlibng_encode(rows, level=LEVEL)
+    step = max(1, STRIP // rows.shape[1])
+    bands = [(y0, min(h, y0 + step)) for y0 in range(0, h, step)]
+    jobs = [(flat, above, rows, y0, y1, filt, y1 == h) for y0, y1 in bands]
+    n = min(threads.num_threads(), len(jobs))
+    if n > 1:
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(n, thread_name_prefix="holo2d-deflate") as pool:
+            strips = list(pool.map(lambda job: _deflate_strip(*job), jobs))
+    else:
+        strips = [_deflate_strip(*job) for job in jobs]
+    adler = codec.adler32(rows)
     del rows
+    stream = b"".join([b"\x78\x01", *strips, struct.pack(">I", adler & 0xFFFFFFFF)])
+    del strips
     colour = 2 if channels == 3 else 0
     parts = [SIGNATURE, _chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, depth, colour, 0, 0, 0))]
     view = memoryview(stream)
