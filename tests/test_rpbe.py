@@ -169,20 +169,52 @@ def test_partial_blends_merge_into_the_whole_blend():
     np.testing.assert_allclose(m_var, var, atol=2e-5)
 
 
-def test_compiled_merge_and_choice_agree_with_the_numpy_ones():
-    from holo2d.render import _rpbe
+@pytest.mark.parametrize("grid,gray,gain", [("hex", False, True), ("square", True, False)])
+def test_one_pass_depth_edge_choice_is_the_merge_and_choice_of_three_partial_blends(grid, gray, gain):
+    """project_blend_edges against merge_blends + choose_by_consistency on three
+    project_blend partial blends (float32 in between): the same pixels, except
+    where the two variances tie within the float32 partial blends' rounding."""
+    from holo2d.aperture import radial_gain
+    from holo2d.render.projection import project_blend_edges
     from holo2d.render.rpbe import merge_blends
-    rng = np.random.default_rng(3)
-    parts = [(rng.random((9, 7, 3), np.float32), rng.random((9, 7)).astype(np.float32) + 0.1,
-              rng.random((9, 7)).astype(np.float32) * 0.01) for _ in range(3)]
-    parts[1][1][0, 0] = 0.0
-    lo = merge_blends(parts[0], parts[1])
-    hi = merge_blends(parts[0], parts[2])
-    want = choose_by_consistency(lo[0], lo[1], lo[2], hi[0], hi[1], hi[2])
-    out = np.empty((9, 7, 3), np.float32)
-    for threads in (1, 2):
-        _rpbe.merge_choose(*[x for p in parts for x in p], out, threads)
-        np.testing.assert_allclose(out, want, atol=1e-5)
+    s, lf = scene("three_planes", grid=grid, aperture=0.9 if gain else 0.0, pitch=28.0,
+                  micro_images=(16, 12))
+    if gray:
+        lf = light_field(lf.image.mean(-1).astype(np.float32), lf.camera)
+    res = rpbe(lf, return_intermediates=True)
+    lo, hi, on = edge_patch_maps(res.patch_map)
+    assert 0.1 < on.mean() < 0.9
+    kw = dict(aperture=0.4, lens_gain=radial_gain(lf) if gain else None)
+    parts = [project_blend(lf, pm, micro_images=m, return_weights=True, return_variance=True, **kw)
+             for pm, m in ((res.patch_map, ~on), (lo, on), (hi, on))]
+    m_lo, m_hi = merge_blends(parts[0], parts[1]), merge_blends(parts[0], parts[2])
+    want = choose_by_consistency(m_lo[0], m_lo[1], m_lo[2], m_hi[0], m_hi[1], m_hi[2])
+    got = project_blend_edges(lf, res.patch_map, lo, hi, on, **kw)
+    assert got.shape == want.shape and got.dtype == np.float32
+    diff = np.abs(got - want).reshape(got.shape[:2] + (-1,)).max(-1)
+    tie = np.abs(m_lo[1] - m_hi[1]) < 1e-6      # float32 cancellation decides these
+    assert (diff[~tie] < 1e-5).all()
+    assert (diff > 1e-5).mean() < 1e-3
+    for n in (1, 3):                              # and the bytes do not depend on the threads
+        from holo2d import threads
+        with threads.limited(n):
+            np.testing.assert_array_equal(project_blend_edges(lf, res.patch_map, lo, hi, on, **kw), got)
+
+
+def test_one_pass_depth_edge_choice_in_bands_of_rows_is_the_whole_one():
+    from holo2d.render.projection import project_blend_edges
+    s, lf = scene("three_planes")
+    res = rpbe(lf, return_intermediates=True)
+    lo, hi, on = edge_patch_maps(res.patch_map)
+    whole = project_blend_edges(lf, res.patch_map, lo, hi, on, aperture=0.4)
+    h = whole.shape[0]
+    bands = [project_blend_edges(lf, res.patch_map, lo, hi, on, aperture=0.4, rows=(r, min(h, r + 7)))
+             for r in range(0, h, 7)]
+    np.testing.assert_array_equal(np.concatenate(bands), whole)
+    # off the edges it is the plain blend
+    none = np.zeros(lf.grid_shape, bool)
+    np.testing.assert_array_equal(project_blend_edges(lf, res.patch_map, lo, hi, none, aperture=0.4),
+                                  project_blend(lf, res.patch_map, aperture=0.4))
 
 
 def test_the_method_module_table_matches_the_registry():
@@ -191,16 +223,6 @@ def test_the_method_module_table_matches_the_registry():
     assert set(names) == set(methods.MODULE_OF)
     for name in names:
         assert methods.REGISTRY[name].func.__module__ == methods.MODULE_OF[name], name
-
-
-def test_streaming_the_depth_edges_in_bands_changes_no_value(monkeypatch):
-    from holo2d.render import rpbe as module
-    s, lf = scene("three_planes")
-    res = rpbe(lf, return_intermediates=True)
-    assert res.on_edge.any()  # the band loop runs
-    monkeypatch.setattr(module, "_BAND_VALUES", 1)
-    monkeypatch.setattr(module, "_BAND_MIN", 7)  # bands of 7 rows, the last one shorter
-    np.testing.assert_array_equal(rpbe(lf), res.image)
 
 
 def test_prepare_takes_an_owned_image_without_a_copy():

@@ -200,18 +200,25 @@ cdef extern from *:
 
 
 cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double[:, :, ::1] centres,
-                      const long long[:, :, ::1] bounds, const double[:, ::1] ps,
+                      const long long[:, :, ::1] bounds, const double[:, :, ::1] ps,
                       const double[::1] ys, double mu_y, double half_y, double pov_y, double sign,
-                      double aperture, const long long[:, ::1] jc0, const long long[:, ::1] xoff,
-                      const long long[:, ::1] ncand, const long long[:, ::1] ic0,
-                      const long long[:, ::1] ic1, const idx *lrow0, const idx *lrow1,
+                      double aperture, const long long[:, :, ::1] jc0,
+                      const long long[:, :, ::1] xoff, const long long[:, :, ::1] ncand,
+                      const long long[:, :, ::1] ic0, const long long[:, :, ::1] ic1,
+                      const idx *lrow0, const idx *lrow1,
                       Tables T, const idx *vfirst, const idx *vlast, const idx *vmin, Scratch S,
                       idx nacc, idx wpad, idx maxrows, idx maxw, float[:, :, ::1] out,
                       float[:, ::1] wsum, float[:, ::1] var, bint want_var,
                       const double[::1] gain, double gain_step, double gain_min,
                       double cut) noexcept nogil:
-    """Output rows ``r0 <= i < r1``; ``S.acc`` is zero on entry and is left zero."""
-    cdef idx H = image.shape[0], C = image.shape[2], L = ps.shape[0], K = ps.shape[1]
+    """Output rows ``r0 <= i < r1``; ``S.acc`` is zero on entry and is left zero.
+
+    Layer ``z`` of the micro-images (``ps[z]``, ...) adds to its own set of
+    sums, ``nacc / P`` of them per pixel; with three layers the band ends in
+    the depth-edge choice (:func:`_choose_band`), else in Eq. 27-28.
+    """
+    cdef idx H = image.shape[0], C = image.shape[2], P = ps.shape[0], L = ps.shape[1]
+    cdef idx K = ps.shape[2], nl = nacc // P, z
     cdef idx w = out.shape[1], ng = gain.shape[0]
     cdef bint weighted = ng > 0
     cdef const double *gptr = &gain[0] if weighted else NULL
@@ -227,18 +234,19 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
         if lrow1[l] < r0 or lrow0[l] >= r1:
             continue
         for k in range(K):
-            KK = l * K + k
+          for z in range(P):
+            KK = (z * L + l) * K + k
             first = vfirst[KK]
             if first < 0:
                 continue
-            i_lo = _imax(ic0[l, k], r0)
-            i_hi = _imin(ic1[l, k], r1 - 1)
+            i_lo = _imax(ic0[z, l, k], r0)
+            i_hi = _imin(ic1[z, l, k], r1 - 1)
             if i_lo > i_hi:
                 continue
             last = vlast[KK]
             m = vmin[KK]
-            o = xoff[l, k]
-            p = ps[l, k]
+            o = xoff[z, l, k]
+            p = ps[z, l, k]
             cy = centres[l, k, 1]
             sig = aperture * p
             sig2 = sig * sig
@@ -250,7 +258,7 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
             nrow = 0
             ymn = H
             ymx = -1
-            ul = ncand[l, k]
+            ul = ncand[z, l, k]
             ur = -1
             jl = m
             jr = m
@@ -317,7 +325,7 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
                         S.hrow[(c * maxrows + yy) * maxw + t] = \
                             (1 - a) * image[y, x0, c] + a * image[y, x1, c]
             # Eq. 25-27: y interpolation and the weighted sums, row by row
-            jbase = jc0[l, k]
+            jbase = jc0[z, l, k]
             for r in range(nrow):
                 ii = S.ri[r]
                 jl = S.rjl[r]
@@ -331,7 +339,7 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
                 jthi = _imax(jthi, jo + n)
                 h0 = S.ry0[r] - ymn
                 h1 = S.ry1[r] - ymn
-                accr = S.acc + ii * nacc * wpad
+                accr = S.acc + (ii * nacc + z * nl) * wpad
                 if C == 3 or C == 1:
                     sy = S.rsy[r]
                     hr = S.hrow + s0
@@ -384,6 +392,9 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
                         accr[C * wpad + jo + t] += wgt
     if jthi <= jtlo:  # no micro-image reached the band: nothing to write, acc still zero
         return
+    if P == 3:
+        _choose_band(r0, r1, S.acc, nl, wpad, jtlo, jthi, C, out)
+        return
     for ii in range(r1 - r0):  # Eq. 27-28, and the columns used back to zero
         i = r0 + ii
         accr = S.acc + ii * nacc * wpad
@@ -406,35 +417,102 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
             memset(accr + c * wpad + jtlo, 0, (jthi - jtlo) * sizeof(double))
 
 
+cdef void _choose_band(idx r0, idx r1, double *acc, idx nl, idx wpad, idx jtlo, idx jthi,
+                       idx C, float[:, :, ::1] out) noexcept nogil:
+    """RPBe's depth-edge choice (docs/rpbe.md R6) from a band's three sets of sums.
+
+    Set 0 holds the micro-images off the depth edges, sets 1 and 2 those on
+    them at their smaller and their larger patch size; each set is ``C``
+    channel sums, the weight sum and the sum of squares (``nl = C + 2``).
+    Per pixel the sums of set 0 and of set 1 or 2 add up (Eq. 27-28 and the
+    sum of squares of two disjoint sets of samples), and the merge with the
+    lower multi-view variance (DBe's data term, thesis §3.3.2) is written,
+    set 2 (the front surface) on ties; a pixel that no edge micro-image
+    reaches is set 0's blend, one no micro-image reaches stays 0.  The sums
+    are left zero.
+    """
+    cdef idx ii, i, j, c, z, best
+    cdef double wa, wb, wt, s, m2, v, best_v, best_w
+    cdef double *accr
+    for ii in range(r1 - r0):
+        i = r0 + ii
+        accr = acc + ii * 3 * nl * wpad
+        for j in range(jtlo, jthi):
+            wa = accr[C * wpad + j]
+            best = -1
+            best_v = INFINITY
+            best_w = 0.0
+            if not (accr[(nl + C) * wpad + j] > 0) and not (accr[(2 * nl + C) * wpad + j] > 0):
+                if wa > 0:
+                    best = 0
+            else:
+                for z in range(1, 3):
+                    wb = accr[(z * nl + C) * wpad + j]
+                    wt = wa + wb
+                    if not wt > 0:
+                        continue
+                    m2 = 0.0
+                    for c in range(C):
+                        s = accr[c * wpad + j] + accr[(z * nl + c) * wpad + j]
+                        m2 += s * s
+                    v = ((accr[(C + 1) * wpad + j] + accr[(z * nl + C + 1) * wpad + j])
+                         - m2 / wt) / (wt * C)
+                    if v < 0.0:
+                        v = 0.0
+                    if z == 1 or v <= best_v or best_w <= 0:
+                        best = z
+                        best_v = v
+                        best_w = wt
+            if best == 0:
+                for c in range(C):
+                    out[i, j, c] = <float>(accr[c * wpad + j] / wa)
+            elif best > 0:
+                wt = wa + accr[(best * nl + C) * wpad + j]
+                for c in range(C):
+                    out[i, j, c] = <float>((accr[c * wpad + j] + accr[(best * nl + c) * wpad + j]) / wt)
+        for c in range(3 * nl):
+            memset(accr + c * wpad + jtlo, 0, (jthi - jtlo) * sizeof(double))
+
+
 def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
-                  const long long[:, :, ::1] bounds, const double[:, ::1] ps,
+                  const long long[:, :, ::1] bounds, const double[:, :, ::1] ps,
                   const double[::1] xs, const double[::1] ys, double mu_x, double mu_y,
                   double half_x, double half_y, double pov_x, double pov_y, double sign,
-                  double aperture, const long long[:, ::1] jc0, const long long[:, ::1] xoff,
-                  const long long[:, ::1] ncand, const long long[:, ::1] ic0,
-                  const long long[:, ::1] ic1, int band_h, int nworkers, float[:, :, ::1] out,
-                  float[:, ::1] wsum, float[:, ::1] var, const double[::1] gain,
-                  double gain_step, double gain_min, double truncate):
+                  double aperture, const long long[:, :, ::1] jc0,
+                  const long long[:, :, ::1] xoff, const long long[:, :, ::1] ncand,
+                  const long long[:, :, ::1] ic0, const long long[:, :, ::1] ic1, int band_h,
+                  int nworkers, float[:, :, ::1] out, float[:, ::1] wsum, float[:, ::1] var,
+                  const double[::1] gain, double gain_step, double gain_min, double truncate):
     """Render ``out`` (h', w', C), ``wsum`` and, if ``var`` is not empty, ``var`` (Eq. 19-28).
 
     The three must be zero on entry (pixels no sample reaches are left as they are).
 
-    ``jc0``/``ncand``: the first output column and the number of candidate
-    columns of each micro-image (``xoff``: their offsets in the tables);
+    ``ps`` (P, L, K): the patch sizes of ``P`` layers of the micro-images
+    (one layer: a blend; three: RPBe's depth-edge choice of
+    :func:`_choose_band`, which writes ``out`` only and needs ``var``'s sums,
+    ``var`` empty); ``jc0``/``ncand``: the first output column and the
+    number of candidate columns of each micro-image of a layer (``xoff``:
+    their offsets in the tables; 0 candidates leave it out of the layer);
     ``ic0``/``ic1``: its first and last candidate output rows; ``band_h``
     output rows per band; ``nworkers`` threads.
     """
-    cdef idx C = image.shape[2], L = ps.shape[0], K = ps.shape[1], h = ys.shape[0]
-    cdef bint want_var = var.shape[0] > 0
+    cdef idx C = image.shape[2], P = ps.shape[0], L = ps.shape[1], K = ps.shape[2]
+    cdef idx h = ys.shape[0], z, zk
+    cdef bint want_var = var.shape[0] > 0 or P == 3
     cdef double cut = truncate * truncate
     cdef idx ntab = 0, maxw = 1, maxrows = 2, l, k, t, o, j0, first, last, best, x0, KK
     cdef idx nacc, nb, wpad, nwork, wk, bi, off, cc
     cdef double p, cx, sig, sig2, du, du2, sx, fx, bestv
     cdef bint near
+    if P != 1 and P != 3:
+        raise ValueError("one layer of micro-images, or three (the depth-edge choice)")
+    for z in range(P):
+        for l in range(L):
+            for k in range(K):
+                ntab = _imax(ntab, xoff[z, l, k] + ncand[z, l, k])
+                maxw = _imax(maxw, ncand[z, l, k])
     for l in range(L):
         for k in range(K):
-            ntab = _imax(ntab, xoff[l, k] + ncand[l, k])
-            maxw = _imax(maxw, ncand[l, k])
             maxrows = _imax(maxrows, bounds[3, l, k] - bounds[2, l, k] + 1)
     cdef Tables T
     T.tdu2 = <double *>malloc(_imax(ntab, 1) * sizeof(double))
@@ -443,9 +521,9 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
     T.tsx = <double *>malloc(_imax(ntab, 1) * sizeof(double))
     T.tx0 = <idx *>malloc(_imax(ntab, 1) * sizeof(idx))
     T.tx1 = <idx *>malloc(_imax(ntab, 1) * sizeof(idx))
-    cdef idx *vfirst = <idx *>malloc(_imax(L * K, 1) * sizeof(idx))
-    cdef idx *vlast = <idx *>malloc(_imax(L * K, 1) * sizeof(idx))
-    cdef idx *vmin = <idx *>malloc(_imax(L * K, 1) * sizeof(idx))
+    cdef idx *vfirst = <idx *>malloc(_imax(P * L * K, 1) * sizeof(idx))
+    cdef idx *vlast = <idx *>malloc(_imax(P * L * K, 1) * sizeof(idx))
+    cdef idx *vmin = <idx *>malloc(_imax(P * L * K, 1) * sizeof(idx))
     cdef idx *lrow0 = <idx *>malloc(_imax(L, 1) * sizeof(idx))
     cdef idx *lrow1 = <idx *>malloc(_imax(L, 1) * sizeof(idx))
     cdef Scratch *SS = NULL
@@ -457,18 +535,20 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
             raise MemoryError("the projection kernel's tables")
         # pass 1: the column terms of every micro-image, on its candidate columns
         for l in prange(L, nogil=True, num_threads=nworkers, schedule="static"):
-            for k in range(K):
-                p = ps[l, k]
+            for zk in range(P * K):
+                z = zk // K
+                k = zk - z * K
+                p = ps[z, l, k]
                 cx = centres[l, k, 0]
                 sig = aperture * p
                 sig2 = sig * sig
-                o = xoff[l, k]
-                j0 = jc0[l, k]
+                o = xoff[z, l, k]
+                j0 = jc0[z, l, k]
                 first = -1
                 last = -2
                 best = -1
                 bestv = INFINITY
-                for t in range(ncand[l, k]):
+                for t in range(ncand[z, l, k]):
                     du = sign * (xs[j0 + t] - cx) * p / mu_x  # Eq. 20 inverted
                     du2 = du * du
                     T.tdu2[o + t] = du2
@@ -489,7 +569,7 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
                     T.tx1[o + t] = _imin(_imax(x0 + 1, bounds[0, l, k]), bounds[1, l, k])
                     T.tx0[o + t] = _imin(_imax(x0, bounds[0, l, k]), bounds[1, l, k])
                     T.twx[o + t] = exp(-0.5 * (du2 / sig2))  # x part of Eq. 26
-                KK = l * K + k
+                KK = (z * L + l) * K + k
                 vfirst[KK] = first
                 vlast[KK] = last
                 vmin[KK] = best
@@ -497,11 +577,12 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
         for l in range(L):
             lrow0[l] = h
             lrow1[l] = -1
-            for k in range(K):
-                if vfirst[l * K + k] >= 0 and ic0[l, k] <= ic1[l, k]:
-                    lrow0[l] = _imin(lrow0[l], ic0[l, k])
-                    lrow1[l] = _imax(lrow1[l], ic1[l, k])
-        nacc = C + 2 if want_var else C + 1
+            for z in range(P):
+                for k in range(K):
+                    if vfirst[(z * L + l) * K + k] >= 0 and ic0[z, l, k] <= ic1[z, l, k]:
+                        lrow0[l] = _imin(lrow0[l], ic0[z, l, k])
+                        lrow1[l] = _imax(lrow1[l], ic1[z, l, k])
+        nacc = P * (C + 2 if want_var else C + 1)
         nb = (h + band_h - 1) // band_h
         # the sums of one pixel lie one row stride apart: keep that stride (and its
         # multiples) off multiples of 4 KiB, where loads falsely wait for stores

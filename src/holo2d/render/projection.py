@@ -55,7 +55,7 @@ from holo2d.camera import LightField
 from holo2d.errors import InputError
 from holo2d.render import _projection
 
-__all__ = ["project_blend", "output_shape", "output_grid", "patch_centre_offset", "check_pov"]
+__all__ = ["project_blend", "project_blend_edges", "output_shape", "output_grid", "patch_centre_offset", "check_pov"]
 
 _TRUNCATE = 3.0
 # below this many (output pixel, micro-image) candidates the scatter kernel runs serially
@@ -109,11 +109,11 @@ def _patch_array(lf, patch_size) -> np.ndarray:
     return np.ascontiguousarray(ps)
 
 
-def _candidate_range(centre, lo0, step, n, mu, half, off, sign, sig, ps):
+def _candidate_range(centre, lo0, step, n, mu, half, off, sign, sig, ps, truncate=_TRUNCATE):
     """Conservative index range ``[first, last]`` of the output positions along one axis
-    that a micro-image can reach: ``|du| <= 3 sigma`` and ``|off + du| <= half``."""
-    dlo = np.maximum(-_TRUNCATE * sig, -half - off)
-    dhi = np.minimum(_TRUNCATE * sig, half - off)
+    that a micro-image can reach: ``|du| <= truncate sigma`` and ``|off + du| <= half``."""
+    dlo = np.maximum(-truncate * sig, -half - off)
+    dhi = np.minimum(truncate * sig, half - off)
     if sign > 0:
         plo, phi = centre + dlo * mu / ps, centre + dhi * mu / ps
     else:
@@ -158,8 +158,13 @@ def _gain_by_r2(table, step, gmin):
 
 
 def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=False,
-            lens_gain=None, include=None, rows=None):
+            lens_gain=None, include=None, rows=None, truncate=_TRUNCATE, choice=None):
     """Run a kernel on checked inputs; ``(out (h', w', C), wsum, var)``.
+
+    ``choice = (lo, hi, on_edge)`` (scatter only) renders RPBe's depth-edge
+    choice in one pass: the micro-images off ``on_edge`` at ``ps``, those on
+    it at ``lo`` and at ``hi``, each layer in its own sums; ``out`` only
+    (``wsum`` and ``var`` empty).
 
     ``gather=False`` (one patch size per micro-image, ``ps``) runs
     the compiled scatter kernel (``_projection.blend_scatter``); ``gather=True``
@@ -178,8 +183,8 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
     C = image.shape[-1]
     band = (r1 - r0, shape[1])
     out = np.zeros(band + (C,), np.float32)
-    wsum = np.zeros(band, np.float32)
-    var = np.zeros(band if want_var else (0, 0), np.float32)
+    wsum = np.zeros(band if choice is None else (0, 0), np.float32)
+    var = np.zeros(band if want_var and choice is None else (0, 0), np.float32)
     centres = np.ascontiguousarray(lf.centres)
     bounds = np.ascontiguousarray(lf.bounds)
     half_x, half_y = lf.camera.pitch_x / 2, lf.camera.pitch_y / 2
@@ -198,14 +203,22 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
                      half_x, half_y, ox, oy, sign, aperture, reach_k, reach_l, out, wsum, var)
         return out, wsum, var
     ex0, ey0, ex1, ey1 = lf.extent
+    if choice is None:
+        layers = [(ps, include)]
+    else:
+        lo, hi, on_edge = choice
+        layers = [(ps, ~on_edge), (lo, on_edge), (hi, on_edge)]
+        want_var = True
+    ps = np.stack([np.ascontiguousarray(pm, np.float64) for pm, _ in layers])
     sig = aperture * ps
     jc0, jc1 = _candidate_range(centres[..., 0], ex0, (ex1 - ex0) / shape[1], shape[1],
-                                mu_x, half_x, ox, sign, sig, ps)
+                                mu_x, half_x, ox, sign, sig, ps, truncate)
     ic0, ic1 = _candidate_range(centres[..., 1], ey0, (ey1 - ey0) / shape[0], shape[0],
-                                mu_y, half_y, oy, sign, sig, ps)
+                                mu_y, half_y, oy, sign, sig, ps, truncate)
     ncand = np.maximum(jc1 - jc0 + 1, 0)
-    if include is not None:  # the other micro-images reach no output pixel
-        ncand = np.where(include, ncand, 0)
+    for z, (_, mask) in enumerate(layers):
+        if mask is not None:  # the other micro-images reach no output pixel of this layer
+            ncand[z][~mask] = 0
     if rows is not None:  # the band's rows only; a micro-image off the band gets none
         ys = ys[r0:r1]
         ic0, ic1 = np.maximum(ic0 - r0, 0), np.minimum(ic1 - r0, r1 - r0 - 1)
@@ -214,7 +227,7 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
     jc0, ncand, xoff, ic0, ic1 = (np.ascontiguousarray(a, np.int64) for a in (jc0, ncand, xoff, ic0, ic1))
     # bands of output rows whose sums (float64, C + 1 or C + 2 per pixel) stay in a core's
     # L2 cache (~0.75 MiB); the result depends on neither this nor the thread count
-    band_h = int(max(8, min(64, (3 << 18) // (8 * (C + 1 + want_var) * shape[1]))))
+    band_h = int(max(8, min(64, (3 << 18) // (8 * len(layers) * (C + 1 + want_var) * shape[1]))))
     # a small render runs on this thread: waking the others costs more than it saves
     # on a busy machine (milliseconds per parallel loop)
     small = float((ncand * np.maximum(ic1 - ic0 + 1, 0)).sum()) < _SERIAL_PAIRS
@@ -223,14 +236,14 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
                               np.ascontiguousarray(bounds, np.int64), ps, xs, ys, mu_x, mu_y,
                               half_x, half_y, ox, oy, sign, aperture, jc0, xoff, ncand, ic0, ic1,
                               band_h, 1 if small else threads.num_threads(), out, wsum, var, gain,
-                              step, gmin, _TRUNCATE)
+                              step, gmin, truncate)
     return out, wsum, var
 
 
 def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
                   aperture: float = 1.0, return_weights: bool = False,
                   pixel_patch_size=None, return_variance: bool = False, lens_gain=None,
-                  micro_images=None, rows=None):
+                  micro_images=None, rows=None, truncate: float = _TRUNCATE):
     """Render the X plane by integral projection and Gaussian blending.
 
     Implements thesis Eq. 19-28 (with SPEC §3's reading of Eq. 19-20).
@@ -278,6 +291,10 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         render): the same numbers as those rows of the whole image, in a
         fraction of its memory, for renders streamed band by band.  One
         patch size per micro-image only.
+    truncate : float
+        Samples farther than ``truncate * sigma`` from the patch centre get no
+        weight (default 3: below 1.1 % of the weight sum is left out).  One
+        patch size per micro-image only.
 
     Returns
     -------
@@ -311,6 +328,11 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         ps = _patch_array(lf, patch_size)
     if (lens_gain is not None or micro_images is not None) and pixel_patch_size is not None:
         raise InputError("lens_gain and micro_images need one patch size per micro-image")
+    truncate = float(truncate)
+    if not truncate > 0:
+        raise InputError(f"truncate must be positive, got {truncate}")
+    if pixel_patch_size is not None and truncate != _TRUNCATE:
+        raise InputError("truncate needs one patch size per micro-image")
     if rows is not None:
         if pixel_patch_size is not None:
             raise InputError("rows needs one patch size per micro-image")
@@ -328,9 +350,73 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         lens_gain = (np.ascontiguousarray(table, np.float64), float(step), float(gmin))
     out, wsum, var = _render(lf, ps, ps_pix, pov, shape, aperture, return_variance,
                              gather=pixel_patch_size is not None, lens_gain=lens_gain,
-                             include=micro_images, rows=rows)
+                             include=micro_images, rows=rows, truncate=truncate)
     result = out[..., 0] if lf.image.ndim == 2 else out
     if not (return_weights or return_variance):
         return result
     extra = (result,) + ((wsum,) if return_weights else ()) + ((var,) if return_variance else ())
     return extra
+
+
+def project_blend_edges(lf: LightField, patch_size, lo, hi, on_edge, pov=(0.0, 0.0),
+                        out_height=None, aperture: float = 1.0, lens_gain=None, rows=None,
+                        truncate: float = _TRUNCATE):
+    """Blend with a per-pixel depth choice at depth edges, in one pass (docs/rpbe.md R6).
+
+    The micro-images off ``on_edge`` are blended at ``patch_size``, those on
+    it twice, at ``lo`` and at ``hi``; every output pixel keeps the merge of
+    the off-edge sums with the ``lo`` or the ``hi`` sums whose samples agree
+    best (the lower multi-view variance, DBe's data term, thesis §3.3.2),
+    ``hi`` (the front surface) on ties.  Each of the three layers adds to its
+    own sums (Eq. 27-28 and the sum of squares) in the compiled kernel's band
+    of output rows, and the choice is made there, so no partial blend is
+    ever stored: the numbers of :func:`holo2d.render.rpbe.merge_blends` and
+    :func:`holo2d.render.rpbe.choose_by_consistency` on three
+    :func:`project_blend` partial blends, in double precision throughout.
+
+    Parameters
+    ----------
+    lf, patch_size, pov, out_height, aperture, lens_gain, rows, truncate
+        As :func:`project_blend` (one patch size per micro-image).
+    lo, hi : (L, K) arrays
+        The two patch sizes of the depth-edge micro-images.
+    on_edge : (L, K) bool array
+        The depth-edge micro-images.
+
+    Returns
+    -------
+    image : (h', w'[, C]) float32 array
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from holo2d.camera import Camera, light_field
+    >>> lf = light_field(np.full((40, 60), 0.25, np.float32), Camera(pitch_x=10))
+    >>> edge = np.zeros(lf.grid_shape, bool); edge[:, 2] = True
+    >>> img = project_blend_edges(lf, 4.0, 3.0, 5.0, edge, out_height=20)
+    >>> img.shape, round(float(img.mean()), 4)
+    ((20, 30), 0.25)
+    """
+    check_pov(lf, pov)
+    aperture = float(aperture)
+    if not (aperture > 0 and math.isfinite(aperture)):
+        raise InputError(f"aperture must be positive, got {aperture}")
+    truncate = float(truncate)
+    if not truncate > 0:
+        raise InputError(f"truncate must be positive, got {truncate}")
+    shape = output_shape(lf, out_height)
+    ps, lo, hi = (_patch_array(lf, a) for a in (patch_size, lo, hi))
+    on_edge = np.asarray(on_edge, bool)
+    if on_edge.shape != lf.grid_shape:
+        raise InputError(f"on_edge must be an {lf.grid_shape} mask, got {on_edge.shape}")
+    if rows is not None:
+        r0, r1 = (int(r) for r in rows)
+        if not 0 <= r0 < r1 <= shape[0]:
+            raise InputError(f"rows {rows} are not a band of the {shape[0]} output rows")
+        rows = (r0, r1)
+    if lens_gain is not None:
+        table, step, gmin = lens_gain
+        lens_gain = (np.ascontiguousarray(table, np.float64), float(step), float(gmin))
+    out, _, _ = _render(lf, ps, None, pov, shape, aperture, True, lens_gain=lens_gain,
+                        rows=rows, truncate=truncate, choice=(lo, hi, on_edge))
+    return out[..., 0] if lf.image.ndim == 2 else out

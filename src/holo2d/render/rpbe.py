@@ -42,12 +42,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from holo2d import threads
 from holo2d.camera import LightField
 from holo2d.errors import InputError
 from holo2d.medians import nanmedian
 from holo2d.methods import register
-from holo2d.render import _rpbe
 
 __all__ = ["rpbe", "RpbeResult", "subpixel_patch_sizes", "regularise_patch_sizes",
            "edge_patch_maps", "merge_blends", "choose_by_consistency", "SPREAD", "MIN_CONFIDENCE", "OUTLIER", "EDGE"]
@@ -60,13 +58,12 @@ MIN_CONFIDENCE = 0.1
 OUTLIER = 1.5
 #: a 3 x 3 neighbourhood spanning this many samples of patch size is a depth edge (R6)
 EDGE = 1.0
+#: the blending kernel's reach in units of its spread (R5)
+TRUNCATE = 3.0
 #: a lens gain at least this high over the kernel's reach is treated as flat (R4)
 FLAT_GAIN = 0.98
 #: smallest micro-image (samples across) the NCC search can work in
 MIN_SAMPLES = 8
-#: values per partial blend in one band of output rows (R6's streaming; 16 MiB of float32)
-_BAND_VALUES = 1 << 22
-_BAND_MIN = 64
 
 
 @dataclass(frozen=True, eq=False)
@@ -219,8 +216,9 @@ def merge_blends(a, b):
     :func:`~holo2d.render.projection.project_blend` with
     ``return_weights=True, return_variance=True``; their weighted sums
     (Eq. 27-28 and the sum of squares) are recovered and added.  (RPBe
-    runs the same arithmetic compiled, ``holo2d.render._rpbe``, fused with the choice of
-    :func:`choose_by_consistency`.)
+    adds the sums themselves, in double precision, in the kernel's band of
+    output rows, and makes the choice of :func:`choose_by_consistency` there:
+    :func:`holo2d.render.projection.project_blend_edges`.)
     """
     img_a, w_a, v_a = a
     img_b, w_b, v_b = b
@@ -260,7 +258,7 @@ def choose_by_consistency(img_lo, var_lo, w_lo, img_hi, var_hi, w_hi):
                       "lens-aperture weights, narrow occlusion-robust blending")
 def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediates: bool = False,
          template_sizes=None, spread: float = SPREAD, lens_aperture: bool = True, subpixel: bool = True, regularise: bool = True,
-         edges: bool = True, patch_map=None):
+         edges: bool = True, patch_map=None, edge: float = EDGE, truncate: float = TRUNCATE):
     """Robust Patch Blending: an all-in-focus 2D image (docs/rpbe.md).
 
     Parameters
@@ -300,7 +298,7 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
     """
     from holo2d.aperture import radial_gain
     from holo2d.patches import disparity, estimator, optimise_patch_sizes, similarity_map
-    from holo2d.render.projection import output_shape, project_blend
+    from holo2d.render.projection import project_blend, project_blend_edges
 
     pov = (float(pov[0]), float(pov[1]))
     if min(lf.samples) < MIN_SAMPLES and patch_map is None:
@@ -334,36 +332,19 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
         # samples reach r <= 3 sigma = 3 spread PS from the patch centre: where
         # the lens is flat (within 2 %) out to there, the plain kernel serves
         table, step, _ = gain
-        reach = 3 * spread * float(ps.max()) + float(np.hypot(*pov)) + 1.0
+        reach = truncate * spread * float(ps.max()) + float(np.hypot(*pov)) + 1.0
         if table[:int(reach / step) + 2].min() >= FLAT_GAIN:
             gain = None
-    lo, hi, on_edge = edge_patch_maps(ps) if edges else (ps, ps, np.zeros(ps.shape, bool))
-
-    def blend(pm, which=None, rows=None, sums=True):
-        return project_blend(lf, pm, pov=pov, out_height=out_height, aperture=spread,
-                             lens_gain=gain, return_weights=sums, return_variance=sums,
-                             micro_images=which, rows=rows)
+    lo, hi, on_edge = edge_patch_maps(ps, edge) if edges else (ps, ps, np.zeros(ps.shape, bool))
 
     if not on_edge.any():
-        image = blend(ps, sums=False)
+        image = project_blend(lf, ps, pov=pov, out_height=out_height, aperture=spread,
+                              lens_gain=gain, truncate=truncate)
     else:
-        # the micro-images off the edges once, those on them at both sizes: the
-        # weighted sums of partial blends add up (a third of two whole blends);
-        # streamed in bands of output rows, so that the three partial blends never
-        # exist whole (the same numbers: a band is the same rows of a whole render)
-        h, w = output_shape(lf, out_height)
-        C = lf.channels
-        image = np.empty((h, w, C), np.float32)
-        step = max(_BAND_MIN, _BAND_VALUES // max(1, w * C))
-        for r0 in range(0, h, step):
-            rows = (r0, min(h, r0 + step))
-            args = []
-            for pm, which in ((ps, ~on_edge), (lo, on_edge), (hi, on_edge)):
-                img, wt, var = blend(pm, which, rows)
-                args += [img[..., None] if img.ndim == 2 else img, wt, var]
-            _rpbe.merge_choose(*args, image[rows[0]:rows[1]], threads.num_threads())
-        if C == 1:
-            image = image[..., 0]
+        # the micro-images off the edges once, those on them at both sizes, each in
+        # its own sums, and the choice per pixel, in one pass of the kernel
+        image = project_blend_edges(lf, ps, lo, hi, on_edge, pov=pov, out_height=out_height,
+                                    aperture=spread, lens_gain=gain, truncate=truncate)
     # the lens-gain correction (R4) may lift a sample a hair above full scale
     np.clip(image, 0.0, 1.0, out=image)
     if not return_intermediates:
