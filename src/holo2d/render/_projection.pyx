@@ -432,7 +432,7 @@ cdef void _choose_band(idx r0, idx r1, double *acc, idx nl, idx wpad, idx jtlo, 
     are left zero.
     """
     cdef idx ii, i, j, c, z, best
-    cdef double wa, wb, wt, s, m2, v, best_v, best_w
+    cdef double wa, wb, wt, s, m2, v, best_v, best_w, inv, best_inv
     cdef double *accr
     for ii in range(r1 - r0):
         i = r0 + ii
@@ -442,34 +442,40 @@ cdef void _choose_band(idx r0, idx r1, double *acc, idx nl, idx wpad, idx jtlo, 
             best = -1
             best_v = INFINITY
             best_w = 0.0
+            best_inv = 0.0
             if not (accr[(nl + C) * wpad + j] > 0) and not (accr[(2 * nl + C) * wpad + j] > 0):
                 if wa > 0:
                     best = 0
+                    best_inv = 1.0 / wa
             else:
+                # one reciprocal per merge (independent divisions, not a chain of four);
+                # the variances compared are C times those of Eq. R6, which orders them alike
                 for z in range(1, 3):
                     wb = accr[(z * nl + C) * wpad + j]
                     wt = wa + wb
                     if not wt > 0:
                         continue
+                    inv = 1.0 / wt
                     m2 = 0.0
                     for c in range(C):
                         s = accr[c * wpad + j] + accr[(z * nl + c) * wpad + j]
                         m2 += s * s
                     v = ((accr[(C + 1) * wpad + j] + accr[(z * nl + C + 1) * wpad + j])
-                         - m2 / wt) / (wt * C)
+                         - m2 * inv) * inv
                     if v < 0.0:
                         v = 0.0
                     if z == 1 or v <= best_v or best_w <= 0:
                         best = z
                         best_v = v
                         best_w = wt
+                        best_inv = inv
             if best == 0:
                 for c in range(C):
-                    out[i, j, c] = <float>(accr[c * wpad + j] / wa)
+                    out[i, j, c] = <float>(accr[c * wpad + j] * best_inv)
             elif best > 0:
-                wt = wa + accr[(best * nl + C) * wpad + j]
                 for c in range(C):
-                    out[i, j, c] = <float>((accr[c * wpad + j] + accr[(best * nl + c) * wpad + j]) / wt)
+                    out[i, j, c] = <float>((accr[c * wpad + j] + accr[(best * nl + c) * wpad + j])
+                                           * best_inv)
         for c in range(3 * nl):
             memset(accr + c * wpad + jtlo, 0, (jthi - jtlo) * sizeof(double))
 
