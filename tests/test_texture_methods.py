@@ -227,3 +227,23 @@ def test_a_band_of_rows_is_those_rows_of_the_whole_render():
     for bad in ((-1, 5), (5, 5), (0, 171)):
         with pytest.raises(InputError, match="not a band"):
             project_blend(lf, ps, rows=bad, out_height=170)
+
+
+def test_a_big_render_in_slices_of_rows_is_the_whole_render(monkeypatch):
+    from holo2d.render import projection
+    from holo2d.render.projection import project_blend_edges
+    lf = light_field(_raw((300, 240, 3), seed=14), Camera(pitch_x=12, grid="hex"))
+    rng = np.random.default_rng(15)
+    ps = rng.uniform(2, 8, lf.grid_shape)
+    edge = rng.random(lf.grid_shape) < 0.4
+    kw = dict(out_height=290, return_weights=True, return_variance=True)
+    whole = project_blend(lf, ps, **kw)
+    whole_edges = project_blend_edges(lf, ps, ps - 1, ps + 1, edge, out_height=290)
+    whole_band = project_blend(lf, ps, rows=(10, 250), **kw)
+    monkeypatch.setattr(projection, "_TABLE_BYTES", 4096)   # slices of 64 rows, the last shorter
+    for x, y in zip(project_blend(lf, ps, **kw), whole):
+        np.testing.assert_array_equal(x, y)
+    for x, y in zip(project_blend(lf, ps, rows=(10, 250), **kw), whole_band):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(project_blend_edges(lf, ps, ps - 1, ps + 1, edge, out_height=290),
+                                  whole_edges)

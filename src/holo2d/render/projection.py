@@ -60,6 +60,8 @@ __all__ = ["project_blend", "project_blend_edges", "output_shape", "output_grid"
 _TRUNCATE = 3.0
 # below this many (output pixel, micro-image) candidates the scatter kernel runs serially
 _SERIAL_PAIRS = 500_000
+# the scatter kernel's column tables of one call, at most (renders in slices of rows beyond)
+_TABLE_BYTES = 32 << 20
 
 
 def output_shape(lf: LightField, out_height=None) -> tuple[int, int]:
@@ -219,24 +221,34 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
     for z, (_, mask) in enumerate(layers):
         if mask is not None:  # the other micro-images reach no output pixel of this layer
             ncand[z][~mask] = 0
-    if rows is not None:  # the band's rows only; a micro-image off the band gets none
-        ys = ys[r0:r1]
-        ic0, ic1 = np.maximum(ic0 - r0, 0), np.minimum(ic1 - r0, r1 - r0 - 1)
-        ncand = np.where(ic0 <= ic1, ncand, 0)  # and no column tables
-    xoff = (np.cumsum(ncand.ravel()) - ncand.ravel()).reshape(ncand.shape)
-    jc0, ncand, xoff, ic0, ic1 = (np.ascontiguousarray(a, np.int64) for a in (jc0, ncand, xoff, ic0, ic1))
     # bands of output rows whose sums (float64, C + 1 or C + 2 per pixel) stay in a core's
     # L2 cache (~0.75 MiB); the result depends on neither this nor the thread count
     band_h = int(max(8, min(64, (3 << 18) // (8 * len(layers) * (C + 1 + want_var) * shape[1]))))
-    # a small render runs on this thread: waking the others costs more than it saves
-    # on a busy machine (milliseconds per parallel loop)
-    small = float((ncand * np.maximum(ic1 - ic0 + 1, 0)).sum()) < _SERIAL_PAIRS
     gain, step, gmin = (_EMPTY1, 1.0, 0.0) if lens_gain is None else _gain_by_r2(*lens_gain)
-    _projection.blend_scatter(np.ascontiguousarray(image, np.float32), centres,
-                              np.ascontiguousarray(bounds, np.int64), ps, xs, ys, mu_x, mu_y,
-                              half_x, half_y, ox, oy, sign, aperture, jc0, xoff, ncand, ic0, ic1,
-                              band_h, 1 if small else threads.num_threads(), out, wsum, var, gain,
-                              step, gmin, truncate)
+    image = np.ascontiguousarray(image, np.float32)
+    bounds = np.ascontiguousarray(bounds, np.int64)
+    # the kernel tabulates 48 bytes per candidate column of every micro-image in reach:
+    # a big render goes in slices of rows whose tables stay within _TABLE_BYTES (the same
+    # numbers: a slice is the same rows of the whole render)
+    reach = (ic0 <= np.minimum(ic1, r1 - 1)) & (ic1 >= r0)
+    nslices = max(1, min(-(-int(48 * ncand[reach].sum()) // _TABLE_BYTES), -(-(r1 - r0) // 64)))
+    cuts = np.linspace(r0, r1, nslices + 1).round().astype(int)
+    for b0, b1 in zip(cuts[:-1], cuts[1:]):
+        # the slice's rows only; a micro-image off the slice gets none, and no column tables
+        s_ic0, s_ic1 = np.maximum(ic0 - b0, 0), np.minimum(ic1 - b0, b1 - b0 - 1)
+        s_ncand = np.where(s_ic0 <= s_ic1, ncand, 0)
+        xoff = (np.cumsum(s_ncand.ravel()) - s_ncand.ravel()).reshape(s_ncand.shape)
+        s_jc0, s_ncand, xoff, s_ic0, s_ic1 = (np.ascontiguousarray(a, np.int64)
+                                              for a in (jc0, s_ncand, xoff, s_ic0, s_ic1))
+        # a small render runs on this thread: waking the others costs more than it saves
+        # on a busy machine (milliseconds per parallel loop)
+        small = float((s_ncand * np.maximum(s_ic1 - s_ic0 + 1, 0)).sum()) < _SERIAL_PAIRS
+        i0, i1 = b0 - r0, b1 - r0
+        _projection.blend_scatter(image, centres, bounds, ps, xs, ys[b0:b1], mu_x, mu_y,
+                                  half_x, half_y, ox, oy, sign, aperture, s_jc0, xoff, s_ncand,
+                                  s_ic0, s_ic1, band_h, 1 if small else threads.num_threads(),
+                                  out[i0:i1], wsum[i0:i1] if wsum.size else wsum,
+                                  var[i0:i1] if var.size else var, gain, step, gmin, truncate)
     return out, wsum, var
 
 
