@@ -58,8 +58,9 @@ MIN_CONFIDENCE = 0.1
 OUTLIER = 1.5
 #: a 3 x 3 neighbourhood spanning this many samples of patch size is a depth edge (R6)
 EDGE = 1.0
-#: the blending kernel's reach in units of its spread (R5)
-TRUNCATE = 3.0
+#: the blending kernel's reach in units of its spread (R5): samples beyond 2.5 sigma (4.4 % of
+#: the Gaussian's mass) get no weight; 3 sigma took 20 % more time for -0.01 dB (docs/rpbe.md)
+TRUNCATE = 2.5
 #: a lens gain at least this high over the kernel's reach is treated as flat (R4)
 FLAT_GAIN = 0.98
 #: smallest micro-image (samples across) the NCC search can work in
@@ -284,6 +285,11 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
         The per-pixel depth choice at depth edges (R6).
     patch_map : (L, K) array, optional
         Skip the patch-size estimation and render with these.
+    edge : float
+        The patch-size span of a 3 x 3 neighbourhood beyond which a
+        micro-image is on a depth edge (R6).
+    truncate : float
+        The blending kernel's reach in units of its spread (R5).
 
     Returns
     -------
@@ -329,7 +335,7 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
         ps = np.clip(ps, 1.0, None)
     gain = radial_gain(lf) if lens_aperture else None
     if gain is not None:
-        # samples reach r <= 3 sigma = 3 spread PS from the patch centre: where
+        # samples reach r <= truncate sigma = truncate spread PS from the patch centre: where
         # the lens is flat (within 2 %) out to there, the plain kernel serves
         table, step, _ = gain
         reach = truncate * spread * float(ps.max()) + float(np.hypot(*pov)) + 1.0
