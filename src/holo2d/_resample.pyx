@@ -22,7 +22,7 @@ def samples(const float[:, :, ::1] image, const double[:, :, ::1] centres,
     cdef Py_ssize_t lk, l, k, v, u, c, x0, x1, y0, y1, xlo, xhi, ylo, yhi
     cdef double fx, fy
     cdef float ax, ay, top, bottom
-    for lk in prange(L * K, nogil=True, schedule="static"):
+    for lk in prange(L * K, nogil=True, schedule="dynamic", chunksize=16):
         l = lk // K
         k = lk % K
         xlo = bounds[0, l, k]

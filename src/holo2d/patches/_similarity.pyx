@@ -395,7 +395,7 @@ def similarity(const float[:, :, :, :, ::1] data, const double[::1] weights,
             qreach[a, s] = max(qreach[a, s], qreach[a, s + 1])
     # scratch buffers are allocated once per chunk of micro-images (not per micro-image)
     n_chunks = min(L * K, 256)
-    for chunk in prange(n_chunks, nogil=True, schedule="static"):
+    for chunk in prange(n_chunks, nogil=True, schedule="dynamic"):  # to whichever thread is free
         failed += _chunk(chunk * (L * K) // n_chunks, (chunk + 1) * (L * K) // n_chunks, data,
                          weights, nbr, template, shift_int, shift_frac, valid, n_sizes,
                          search_box, template_box, line_axis, line_dir, &ring_of[0], qreach,

@@ -18,7 +18,7 @@ With a lens-gain table (non-empty ``gain``) a sample of Gaussian weight
 and value ``v / g``, and samples with ``g < gain_min`` are left out
 (docs/rpbe.md Eq. R4); without one the sums are exactly Eq. 23-28.
 """
-from cython.parallel cimport prange
+from cython.parallel cimport prange, threadid
 from libc.math cimport exp, floor, INFINITY
 from libc.stdlib cimport calloc, free, malloc
 from libc.string cimport memset
@@ -619,16 +619,14 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
             SS[wk].rjr = SS[wk].ri + 4 * band_h
             SS[wk].rwy = SS[wk].rb + band_h
             SS[wk].rsy = SS[wk].rb + 2 * band_h
-        # pass 2: worker wk renders bands wk, wk + nwork, ... in its accumulation buffer
-        for wk in prange(nwork, nogil=True, num_threads=nwork, schedule="static"):
-            bi = wk
-            while bi < nb:
-                _blend_band(bi * band_h, _imin(h, (bi + 1) * band_h), image, centres, bounds,
-                            ps, ys, mu_y, half_y, pov_y, sign, aperture, jc0, xoff, ncand,
-                            ic0, ic1, lrow0, lrow1, T, vfirst, vlast, vmin, SS[wk], nacc, wpad,
-                            maxrows, maxw, out, wsum, var, want_var, gain, gain_step,
-                            gain_min, cut)
-                bi = bi + nwork
+        # pass 2: the bands go to whichever thread is free (a core taken by another job
+        # slows one thread, not the render); each is rendered in that thread's buffers
+        for bi in prange(nb, nogil=True, num_threads=nwork, schedule="dynamic"):
+            _blend_band(bi * band_h, _imin(h, (bi + 1) * band_h), image, centres, bounds,
+                        ps, ys, mu_y, half_y, pov_y, sign, aperture, jc0, xoff, ncand,
+                        ic0, ic1, lrow0, lrow1, T, vfirst, vlast, vmin, SS[threadid()], nacc,
+                        wpad, maxrows, maxw, out, wsum, var, want_var, gain, gain_step,
+                        gain_min, cut)
     finally:
         if SS != NULL:
             for wk in range(nwork):
