@@ -35,7 +35,7 @@ cdef inline void* _alloc(size_t size, bint zero) noexcept nogil:
     return calloc(size, 1) if zero else malloc(size)
 
 
-cdef void _luma_box(const float[:, :, :, :, ::1] data, Py_ssize_t l, Py_ssize_t k,
+cdef void _luma_box(const float[:, :, :, :, :] data, Py_ssize_t l, Py_ssize_t k,
                     const double[::1] weights, Py_ssize_t u_lo, Py_ssize_t v_lo,
                     Py_ssize_t u_hi, Py_ssize_t v_hi, double* out,
                     Py_ssize_t ld) noexcept nogil:
@@ -101,7 +101,7 @@ cdef inline double _window(const double* ii, Py_ssize_t li, Py_ssize_t y, Py_ssi
             + ii[y * li + x])
 
 
-cdef void _general_lookups(const float[:, :, :, :, ::1] data, const double[::1] weights,
+cdef void _general_lookups(const float[:, :, :, :, :] data, const double[::1] weights,
                            Py_ssize_t l, Py_ssize_t k, Py_ssize_t ln, Py_ssize_t kn,
                            Py_ssize_t r_lo, Py_ssize_t n_sizes,
                            const long long[:, ::1] template,
@@ -169,7 +169,7 @@ cdef void _general_lookups(const float[:, :, :, :, ::1] data, const double[::1] 
             out[l, k, r, q] = _ncc(n, st, ss_t, s1, s2, flat_var)
 
 
-cdef void _line_lookups(const float[:, :, :, :, ::1] data, const double[::1] weights,
+cdef void _line_lookups(const float[:, :, :, :, :] data, const double[::1] weights,
                         Py_ssize_t l, Py_ssize_t k, Py_ssize_t ln, Py_ssize_t kn,
                         Py_ssize_t r_lo, Py_ssize_t n_sizes, const long long[:, ::1] template,
                         const unsigned char[:, ::1] valid, const long long[:, ::1] search_box,
@@ -279,7 +279,7 @@ cdef void _line_lookups(const float[:, :, :, :, ::1] data, const double[::1] wei
             out[l, k, r, q] = _ncc(n, st - dm * s1, ss_t, s1, s2, flat_var)
 
 
-cdef int _chunk(Py_ssize_t m_lo, Py_ssize_t m_hi, const float[:, :, :, :, ::1] data,
+cdef int _chunk(Py_ssize_t m_lo, Py_ssize_t m_hi, const float[:, :, :, :, :] data,
                 const double[::1] weights, const int[:, :, :, ::1] nbr,
                 const long long[:, ::1] template, const long long[:, :, ::1] shift_int,
                 const double[:, :, ::1] shift_frac, const unsigned char[:, ::1] valid,
@@ -352,7 +352,7 @@ cdef int _chunk(Py_ssize_t m_lo, Py_ssize_t m_hi, const float[:, :, :, :, ::1] d
     return failed
 
 
-def similarity(const float[:, :, :, :, ::1] data, const double[::1] weights,
+def similarity(const float[:, :, :, :, :] data, const double[::1] weights,
                const int[:, :, :, ::1] nbr, const long long[:, ::1] template,
                const long long[:, :, ::1] shift_int, const double[:, :, ::1] shift_frac,
                const unsigned char[:, ::1] valid, Py_ssize_t n_sizes,
