@@ -414,8 +414,7 @@ def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> np.nd
     L, K = lf.grid_shape
     out = np.empty((L, K) + geo.valid.shape, np.float32)
     c = np.ascontiguousarray
-    if data.strides[-1] != data.itemsize:   # the kernel reads any 4D view whose channels are
-        data = c(data)                      # contiguous: an aligned grid's view of the raw as is
+    # the kernel reads any strided 4D view (an aligned grid's view of the raw, uncopied)
     _similarity.similarity(data, c(weights, np.float64), c(nbr, np.int32),
                            c(geo.template, np.int64), c(geo.shift_int, np.int64),
                            c(geo.shift_frac, np.float64), c(geo.valid).view(np.uint8),
