@@ -58,9 +58,9 @@ MIN_CONFIDENCE = 0.1
 OUTLIER = 1.5
 #: a 3 x 3 neighbourhood spanning this many samples of patch size is a depth edge (R6)
 EDGE = 1.0
-#: the blending kernel's reach in units of its spread (R5): samples beyond 2.5 sigma (4.4 % of
-#: the Gaussian's mass) get no weight; 3 sigma took 20 % more time for -0.01 dB (docs/rpbe.md)
-TRUNCATE = 2.5
+#: the blending kernel's reach in units of its spread (R5); a cut at 2.5 sigma saves 15-20 % of
+#: the time at the same PSNR but strengthens the pattern at the pitch on square grids (docs/rpbe.md)
+TRUNCATE = 3.0
 #: a lens gain at least this high over the kernel's reach is treated as flat (R4)
 FLAT_GAIN = 0.98
 #: smallest micro-image (samples across) the NCC search can work in
