@@ -33,9 +33,17 @@ def test_encode_gives_the_pixels_back_to_libpng_and_pillow(q):
         np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(data))), q)
 
 
+@pytest.fixture(params=["one call", "pipelined"])
+def inflating(request, monkeypatch):
+    """read_float both ways: libdeflate in one call, and ISA-L in a thread beside the filters."""
+    if request.param == "pipelined":
+        monkeypatch.setattr(png, "ONE_SHOT", 0)
+    return request.param
+
+
 @pytest.mark.parametrize("name", FILTERS)
 @pytest.mark.parametrize("q", list(images())[::3], ids=lambda q: f"{q.dtype}-{'x'.join(map(str, q.shape))}")
-def test_read_float_is_to_float_of_libpng_for_every_row_filter(q, name):
+def test_read_float_is_to_float_of_libpng_for_every_row_filter(q, name, inflating):
     data = imagecodecs.png_encode(q, level=6, filter=FILTERS[name])
     got = png.read_float(data)
     assert got is not None
@@ -44,7 +52,7 @@ def test_read_float_is_to_float_of_libpng_for_every_row_filter(q, name):
     np.testing.assert_array_equal(got, want)
 
 
-def test_other_layouts_and_broken_streams_are_left_to_libpng():
+def test_other_layouts_and_broken_streams_are_left_to_libpng(inflating):
     rgba = np.zeros((4, 5, 4), np.uint8)
     gray = np.arange(20, dtype=np.uint8).reshape(4, 5)
     buf = io.BytesIO()
@@ -104,6 +112,7 @@ def test_strips_join_into_one_stream_with_the_same_bytes_for_any_thread_count(q,
 
 @pytest.mark.parametrize("name", ["sub", "paeth", "adaptive"])
 def test_read_float_in_many_small_bands_and_pieces_is_libpngs(name, monkeypatch):
+    monkeypatch.setattr(png, "ONE_SHOT", 0)         # the pipelined path
     monkeypatch.setattr(png, "_BAND", 300)          # bands of one or a few rows
     monkeypatch.setattr(png, "_PIECE", 77)          # the stream handed over in tiny pieces
     q = np.random.default_rng(5).integers(0, 65536, (45, 38, 3), dtype=np.uint16)
@@ -111,7 +120,7 @@ def test_read_float_in_many_small_bands_and_pieces_is_libpngs(name, monkeypatch)
     np.testing.assert_array_equal(png.read_float(data), to_float(q))
 
 
-def test_a_stream_with_more_rows_than_the_header_says_is_refused():
+def test_a_stream_with_more_rows_than_the_header_says_is_refused(inflating):
     q = np.arange(200, dtype=np.uint8).reshape(10, 20)
     data = png.encode(q)
     short = bytearray(data)

@@ -7,12 +7,16 @@ Acceleration Library; the standard library's :mod:`zlib` where it is not
 installed) and the row filters of ISO/IEC 15948 §9 through the compiled core
 (:mod:`holo2d._png`):
 
-* :func:`read_float` inflates the IDAT data in a thread, into the tail of the
-  float32 image, while the calling thread undoes each band of rows' filters
-  (any of the five) as soon as it has arrived, converting the samples to
-  ``v / 255`` or ``v / 65535``: the values of
+* :func:`read_float` inflates the IDAT data into the tail of the float32
+  image and undoes each row's filter (any of the five), converting the
+  samples to ``v / 255`` or ``v / 65535``: the values of
   ``holo2d.io.to_float(imagecodecs.png_decode(data))``, with no integer
-  image beside the float one, in the time of the slower of the two;
+  image beside the float one.  A big image is inflated in a thread (ISA-L)
+  while the calling thread undoes each band of rows as soon as it has
+  arrived, in the time of the slower of the two; one of up to
+  :data:`ONE_SHOT` bytes (a video frame) is inflated in one call by
+  libdeflate (``imagecodecs.deflate_decode``), which takes half ISA-L's
+  time;
 * :func:`encode` cuts the image into strips of :data:`STRIP` bytes, gives
   every row the Up filter and deflates each strip (ISA-L level
   :data:`LEVEL`) in a pool of threads, each strip ending on a byte boundary
@@ -38,7 +42,7 @@ try:
 except ImportError:  # pragma: no cover - isal is a dependency; the stdlib is the fallback
     codec = zlib
 
-__all__ = ["read_float", "encode", "SIGNATURE", "LEVEL", "STRIP"]
+__all__ = ["read_float", "encode", "SIGNATURE", "LEVEL", "STRIP", "ONE_SHOT"]
 
 SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: compression level of :func:`encode` (ISA-L's levels are 0-3: level 1 is 2.8x faster than
@@ -50,6 +54,8 @@ STRIP = 1 << 21
 IDAT_SIZE = 1 << 22
 #: inflated bytes per band of rows undone by :func:`read_float`
 _BAND = 1 << 20
+#: up to this many inflated bytes :func:`read_float` inflates in one call (libdeflate)
+ONE_SHOT = 1 << 25
 #: compressed bytes handed to the inflater at a time
 _PIECE = 1 << 20
 
@@ -128,13 +134,28 @@ def read_float(data: bytes) -> np.ndarray | None:
     out = np.empty((h, w, 3) if channels == 3 else (h, w), np.float32)
     buf = out.reshape(-1).view(np.uint8)
     offset = buf.size - size            # the filtered rows in the float buffer's tail
+    state = np.zeros(2 * row_bytes + 2, np.uint8)
+    flat = out.reshape(-1)
+    if size <= ONE_SHOT:
+        # a frame-sized image: libdeflate inflates it whole in half ISA-L's time, and a
+        # pipeline would save less than that
+        import imagecodecs
+        if imagecodecs.DEFLATE.available:
+            try:
+                inflated = imagecodecs.deflate_decode(b"".join(idat), out=buf[offset:])
+            except Exception:  # corrupt or truncated: libpng will say what is wrong
+                return None
+            if len(inflated) != size:
+                return None
+            del inflated
+            if _png.unfilter_to_float(buf, offset, flat, 0, h, row_bytes, bpp, depth, state) >= 0:
+                return None
+            return out
     progress = [offset, False, False, threading.Condition()]
     inflater = threading.Thread(target=_inflate_into, args=(idat, buf, offset, buf.size, progress),
                                 name="holo2d-inflate", daemon=True)
     inflater.start()
-    state = np.zeros(2 * row_bytes + 2, np.uint8)
     band = max(1, _BAND // (row_bytes + 1))
-    flat = out.reshape(-1)
     bad = -1
     try:
         for y0 in range(0, h, band):
