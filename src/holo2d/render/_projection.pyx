@@ -218,7 +218,7 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
     the depth-edge choice (:func:`_choose_band`), else in Eq. 27-28.
     """
     cdef idx H = image.shape[0], C = image.shape[2], P = ps.shape[0], L = ps.shape[1]
-    cdef idx K = ps.shape[2], nl = nacc // P, z
+    cdef idx K = ps.shape[2], nl = nacc // P, z, kz
     cdef idx w = out.shape[1], ng = gain.shape[0]
     cdef bint weighted = ng > 0
     cdef const double *gptr = &gain[0] if weighted else NULL
@@ -233,8 +233,9 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
     for l in range(L):
         if lrow1[l] < r0 or lrow0[l] >= r1:
             continue
-        for k in range(K):
-          for z in range(P):
+        for kz in range(K * P):   # micro-image k of each layer z, in (k, z) order
+            k = kz // P
+            z = kz - k * P
             KK = (z * L + l) * K + k
             first = vfirst[KK]
             if first < 0:

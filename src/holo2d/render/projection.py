@@ -252,6 +252,34 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
     return out, wsum, var
 
 
+def _checked(lf, pov, aperture, truncate, out_height, rows, lens_gain):
+    """The arguments both blends share, checked: ``(aperture, truncate, shape, rows, lens_gain)``."""
+    check_pov(lf, pov)
+    aperture = float(aperture)
+    if not (aperture > 0 and math.isfinite(aperture)):
+        raise InputError(f"aperture must be positive, got {aperture}")
+    truncate = float(truncate)
+    if not truncate > 0:
+        raise InputError(f"truncate must be positive, got {truncate}")
+    shape = output_shape(lf, out_height)
+    if rows is not None:
+        r0, r1 = (int(r) for r in rows)
+        if not 0 <= r0 < r1 <= shape[0]:
+            raise InputError(f"rows {rows} are not a band of the {shape[0]} output rows")
+        rows = (r0, r1)
+    if lens_gain is not None:
+        table, step, gmin = lens_gain
+        lens_gain = (np.ascontiguousarray(table, np.float64), float(step), float(gmin))
+    return aperture, truncate, shape, rows, lens_gain
+
+
+def _checked_mask(lf, mask, name):
+    mask = np.asarray(mask, bool)
+    if mask.shape != lf.grid_shape:
+        raise InputError(f"{name} must be an {lf.grid_shape} mask, got {mask.shape}")
+    return mask
+
+
 def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
                   aperture: float = 1.0, return_weights: bool = False,
                   pixel_patch_size=None, return_variance: bool = False, lens_gain=None,
@@ -323,11 +351,8 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
     >>> img.shape, round(float(img.mean()), 4)
     ((20, 30), 0.25)
     """
-    check_pov(lf, pov)
-    aperture = float(aperture)
-    if not (aperture > 0 and math.isfinite(aperture)):
-        raise InputError(f"aperture must be positive, got {aperture}")
-    shape = output_shape(lf, out_height)
+    aperture, truncate, shape, rows, lens_gain = _checked(lf, pov, aperture, truncate, out_height,
+                                                          rows, lens_gain)
     if pixel_patch_size is not None:
         ps_pix = np.ascontiguousarray(pixel_patch_size, dtype=np.float64)
         if ps_pix.shape != shape:
@@ -340,26 +365,12 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         ps = _patch_array(lf, patch_size)
     if (lens_gain is not None or micro_images is not None) and pixel_patch_size is not None:
         raise InputError("lens_gain and micro_images need one patch size per micro-image")
-    truncate = float(truncate)
-    if not truncate > 0:
-        raise InputError(f"truncate must be positive, got {truncate}")
     if pixel_patch_size is not None and truncate != _TRUNCATE:
         raise InputError("truncate needs one patch size per micro-image")
-    if rows is not None:
-        if pixel_patch_size is not None:
-            raise InputError("rows needs one patch size per micro-image")
-        r0, r1 = (int(r) for r in rows)
-        if not 0 <= r0 < r1 <= shape[0]:
-            raise InputError(f"rows {rows} are not a band of the {shape[0]} output rows")
-        rows = (r0, r1)
+    if rows is not None and pixel_patch_size is not None:
+        raise InputError("rows needs one patch size per micro-image")
     if micro_images is not None:
-        micro_images = np.asarray(micro_images, bool)
-        if micro_images.shape != lf.grid_shape:
-            raise InputError(f"micro_images must be an {lf.grid_shape} mask, got "
-                             f"{micro_images.shape}")
-    if lens_gain is not None:
-        table, step, gmin = lens_gain
-        lens_gain = (np.ascontiguousarray(table, np.float64), float(step), float(gmin))
+        micro_images = _checked_mask(lf, micro_images, "micro_images")
     out, wsum, var = _render(lf, ps, ps_pix, pov, shape, aperture, return_variance,
                              gather=pixel_patch_size is not None, lens_gain=lens_gain,
                              include=micro_images, rows=rows, truncate=truncate)
@@ -409,26 +420,10 @@ def project_blend_edges(lf: LightField, patch_size, lo, hi, on_edge, pov=(0.0, 0
     >>> img.shape, round(float(img.mean()), 4)
     ((20, 30), 0.25)
     """
-    check_pov(lf, pov)
-    aperture = float(aperture)
-    if not (aperture > 0 and math.isfinite(aperture)):
-        raise InputError(f"aperture must be positive, got {aperture}")
-    truncate = float(truncate)
-    if not truncate > 0:
-        raise InputError(f"truncate must be positive, got {truncate}")
-    shape = output_shape(lf, out_height)
+    aperture, truncate, shape, rows, lens_gain = _checked(lf, pov, aperture, truncate, out_height,
+                                                          rows, lens_gain)
     ps, lo, hi = (_patch_array(lf, a) for a in (patch_size, lo, hi))
-    on_edge = np.asarray(on_edge, bool)
-    if on_edge.shape != lf.grid_shape:
-        raise InputError(f"on_edge must be an {lf.grid_shape} mask, got {on_edge.shape}")
-    if rows is not None:
-        r0, r1 = (int(r) for r in rows)
-        if not 0 <= r0 < r1 <= shape[0]:
-            raise InputError(f"rows {rows} are not a band of the {shape[0]} output rows")
-        rows = (r0, r1)
-    if lens_gain is not None:
-        table, step, gmin = lens_gain
-        lens_gain = (np.ascontiguousarray(table, np.float64), float(step), float(gmin))
+    on_edge = _checked_mask(lf, on_edge, "on_edge")
     out, _, _ = _render(lf, ps, None, pov, shape, aperture, True, lens_gain=lens_gain,
                         rows=rows, truncate=truncate, choice=(lo, hi, on_edge))
     return out[..., 0] if lf.image.ndim == 2 else out
