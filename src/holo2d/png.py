@@ -111,9 +111,12 @@ def read_float(data: bytes) -> np.ndarray | None:
     """The float32 image of a gray or RGB 8/16-bit PNG, or None for any other PNG.
 
     The same values as ``to_float(imagecodecs.png_decode(data))``: ``(H, W)``
-    or ``(H, W, 3)``, in [0, 1].  The inflating (one thread) and the row
-    filters (this thread) run at the same time, band by band.
+    or ``(H, W, 3)``, in [0, 1].  An image of up to :data:`ONE_SHOT` inflated
+    bytes is inflated in one call (libdeflate), a bigger one in a thread while
+    this one undoes the row filters band by band (ISA-L).
     """
+    import imagecodecs
+
     from holo2d import _png
 
     if data[:8] != SIGNATURE or data[12:16] != b"IHDR" or len(data) < 33:
@@ -135,44 +138,44 @@ def read_float(data: bytes) -> np.ndarray | None:
     buf = out.reshape(-1).view(np.uint8)
     offset = buf.size - size            # the filtered rows in the float buffer's tail
     state = np.zeros(2 * row_bytes + 2, np.uint8)
-    flat = out.reshape(-1)
-    if size <= ONE_SHOT:
+
+    def undo(y0, y1):                   # False: an unknown filter type, for libpng to report
+        return _png.unfilter_to_float(buf, offset, out.reshape(-1), y0, y1, row_bytes, bpp,
+                                      depth, state) < 0
+
+    if size <= ONE_SHOT and imagecodecs.DEFLATE.available:
         # a frame-sized image: libdeflate inflates it whole in half ISA-L's time, and a
         # pipeline would save less than that
-        import imagecodecs
-        if imagecodecs.DEFLATE.available:
-            try:
-                inflated = imagecodecs.deflate_decode(b"".join(idat), out=buf[offset:])
-            except Exception:  # corrupt or truncated: libpng will say what is wrong
-                return None
-            if len(inflated) != size:
-                return None
-            del inflated
-            if _png.unfilter_to_float(buf, offset, flat, 0, h, row_bytes, bpp, depth, state) >= 0:
-                return None
-            return out
+        try:
+            whole = len(imagecodecs.deflate_decode(b"".join(idat), out=buf[offset:])) == size
+        except Exception:  # corrupt or truncated: libpng will say what is wrong
+            return None
+        return out if whole and undo(0, h) else None
+    return out if _inflate_beside(idat, buf, offset, h, row_bytes + 1, undo) else None
+
+
+def _inflate_beside(idat, buf, offset, h, row_len, undo) -> bool:
+    """Inflate ``idat`` into ``buf[offset:]`` in a thread while ``undo(y0, y1)`` runs on
+    each band of rows as soon as it has arrived; whether the stream and its rows were whole."""
     progress = [offset, False, False, threading.Condition()]
     inflater = threading.Thread(target=_inflate_into, args=(idat, buf, offset, buf.size, progress),
                                 name="holo2d-inflate", daemon=True)
     inflater.start()
-    band = max(1, _BAND // (row_bytes + 1))
-    bad = -1
+    band = max(1, _BAND // row_len)
+    cond = progress[3]
     try:
         for y0 in range(0, h, band):
             y1 = min(h, y0 + band)
-            need = offset + y1 * (row_bytes + 1)
-            cond = progress[3]
             with cond:
-                while progress[0] < need and not progress[1]:
+                while progress[0] < offset + y1 * row_len and not progress[1]:
                     cond.wait()
-                if progress[0] < need:
-                    return None         # short or corrupt stream
-            bad = _png.unfilter_to_float(buf, offset, flat, y0, y1, row_bytes, bpp, depth, state)
-            if bad >= 0:
-                return None             # an unknown filter type: let libpng report it
+                if progress[0] < offset + y1 * row_len:
+                    return False        # short or corrupt stream
+            if not undo(y0, y1):
+                return False
     finally:
         inflater.join()
-    return out if progress[2] else None
+    return progress[2]
 
 
 def _deflate_strip(flat, above, rows, y0, y1, filt, last):
