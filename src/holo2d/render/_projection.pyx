@@ -73,6 +73,13 @@ cdef extern from *:
     #else
     #define HOLO2D_CLONES
     #endif
+    /* comparisons that need not trap on NaN: lets gcc turn a branchy loop into selects (the
+       same values; only the floating-point exception flags may differ) */
+    #if defined(__GNUC__) && !defined(__clang__)
+    #define HOLO2D_SELECTS __attribute__((optimize("no-trapping-math")))
+    #else
+    #define HOLO2D_SELECTS
+    #endif
     /* The lens gain of the sample at (sx, sy) (table over r^2, gstep entries per sample^2):
        1 and *g = the gain when the sample is inside the aperture, else 0 and *g = 1. */
     static inline int holo2d_gain(double sx, double sy2, const double *restrict gain,
@@ -162,6 +169,68 @@ cdef extern from *:
             }
         }
     }
+    /* RPBe's depth-edge choice (docs/rpbe.md R6) along one row of a band, for C = 1 or 3.
+       acc: the row's sums, set z's channel c at acc[(z nl + c) wpad + j], its weight sum at
+       (z nl + C), its sum of squares at (z nl + C + 1); out: the row's pixels, C floats each.
+       The expressions of _choose_band's loop, element by element; written as selects, so
+       that the compiler vectorises them (the divisions of one pixel no longer wait on each
+       other's comparisons).  A pixel that no sample reaches is written 0 (out is 0 on entry). */
+    HOLO2D_CLONES HOLO2D_SELECTS
+    static void holo2d_choose_row(const double *restrict acc, Py_ssize_t C, Py_ssize_t nl,
+                                  Py_ssize_t wpad, Py_ssize_t j0, Py_ssize_t j1,
+                                  float *restrict out)
+    {
+        const double *a0 = acc, *a1 = acc + nl * wpad, *a2 = acc + 2 * nl * wpad;
+        const double *w0 = a0 + C * wpad, *w1 = a1 + C * wpad, *w2 = a2 + C * wpad;
+        const double *q0 = w0 + wpad, *q1 = w1 + wpad, *q2 = w2 + wpad;
+        Py_ssize_t j;
+        if (C == 3) {
+            const double *r0 = a0, *g0 = a0 + wpad, *b0 = a0 + 2 * wpad;
+            const double *r1 = a1, *g1 = a1 + wpad, *b1 = a1 + 2 * wpad;
+            const double *r2 = a2, *g2 = a2 + wpad, *b2 = a2 + 2 * wpad;
+            for (j = j0; j < j1; j++) {
+                const double wa = w0[j], t1 = wa + w1[j], t2 = wa + w2[j];
+                const double i0 = 1.0 / (wa > 0 ? wa : 1.0);
+                const double i1 = 1.0 / (t1 > 0 ? t1 : 1.0), i2 = 1.0 / (t2 > 0 ? t2 : 1.0);
+                const double sr1 = r0[j] + r1[j], sg1 = g0[j] + g1[j], sb1 = b0[j] + b1[j];
+                const double sr2 = r0[j] + r2[j], sg2 = g0[j] + g2[j], sb2 = b0[j] + b2[j];
+                const double m1 = (sr1 * sr1 + sg1 * sg1) + sb1 * sb1;
+                const double m2 = (sr2 * sr2 + sg2 * sg2) + sb2 * sb2;
+                double v1 = ((q0[j] + q1[j]) - m1 * i1) * i1;
+                double v2 = ((q0[j] + q2[j]) - m2 * i2) * i2;
+                v1 = v1 < 0.0 ? 0.0 : v1;
+                v2 = v2 < 0.0 ? 0.0 : v2;
+                /* set 2 where it has samples and set 1 has none or a higher variance */
+                const double edge = (w1[j] > 0 || w2[j] > 0) ? 1.0 : 0.0;
+                const double take2 = (t2 > 0 && (!(t1 > 0) || v2 <= v1)) ? 1.0 : 0.0;
+                const double sr = edge > 0 ? (take2 > 0 ? sr2 : sr1) : r0[j];
+                const double sg = edge > 0 ? (take2 > 0 ? sg2 : sg1) : g0[j];
+                const double sb = edge > 0 ? (take2 > 0 ? sb2 : sb1) : b0[j];
+                const double inv = edge > 0 ? (take2 > 0 ? i2 : (t1 > 0 ? i1 : 0.0))
+                                            : (wa > 0 ? i0 : 0.0);
+                out[3 * j] = (float)(sr * inv);
+                out[3 * j + 1] = (float)(sg * inv);
+                out[3 * j + 2] = (float)(sb * inv);
+            }
+        } else {
+            for (j = j0; j < j1; j++) {
+                const double wa = w0[j], t1 = wa + w1[j], t2 = wa + w2[j];
+                const double i0 = 1.0 / (wa > 0 ? wa : 1.0);
+                const double i1 = 1.0 / (t1 > 0 ? t1 : 1.0), i2 = 1.0 / (t2 > 0 ? t2 : 1.0);
+                const double s1 = a0[j] + a1[j], s2 = a0[j] + a2[j];
+                double v1 = ((q0[j] + q1[j]) - (s1 * s1) * i1) * i1;
+                double v2 = ((q0[j] + q2[j]) - (s2 * s2) * i2) * i2;
+                v1 = v1 < 0.0 ? 0.0 : v1;
+                v2 = v2 < 0.0 ? 0.0 : v2;
+                const double edge = (w1[j] > 0 || w2[j] > 0) ? 1.0 : 0.0;
+                const double take2 = (t2 > 0 && (!(t1 > 0) || v2 <= v1)) ? 1.0 : 0.0;
+                const double sv = edge > 0 ? (take2 > 0 ? s2 : s1) : a0[j];
+                const double inv = edge > 0 ? (take2 > 0 ? i2 : (t1 > 0 ? i1 : 0.0))
+                                            : (wa > 0 ? i0 : 0.0);
+                out[j] = (float)(sv * inv);
+            }
+        }
+    }
     /* Eq. 23-24 along x for one sensor row: h_c[t] = (1 - a[t]) row[x0[t]] + a[t] row[x1[t]]
        (row: the image row, C channels per pixel). */
     HOLO2D_CLONES
@@ -188,6 +257,8 @@ cdef extern from *:
     void holo2d_interp_row(const float *row, Py_ssize_t C, const Py_ssize_t *x0,
                            const Py_ssize_t *x1, const double *a, double *h0, double *h1,
                            double *h2, Py_ssize_t n) noexcept nogil
+    void holo2d_choose_row(const double *acc, Py_ssize_t C, Py_ssize_t nl, Py_ssize_t wpad,
+                           Py_ssize_t j0, Py_ssize_t j1, float *out) noexcept nogil
     void holo2d_row3(double *d0, double *d1, double *d2, double *ws, double *dvar,
                      const double *t0, const double *t1, const double *t2, const double *b0,
                      const double *b1, const double *b2, const double *wx, const double *sx,
@@ -438,6 +509,11 @@ cdef void _choose_band(idx r0, idx r1, double *acc, idx nl, idx wpad, idx jtlo, 
     for ii in range(r1 - r0):
         i = r0 + ii
         accr = acc + ii * 3 * nl * wpad
+        if C == 3 or C == 1:
+            holo2d_choose_row(accr, C, nl, wpad, jtlo, jthi, &out[i, 0, 0])
+            for c in range(3 * nl):
+                memset(accr + c * wpad + jtlo, 0, (jthi - jtlo) * sizeof(double))
+            continue
         for j in range(jtlo, jthi):
             wa = accr[C * wpad + j]
             best = -1
