@@ -68,12 +68,21 @@ def test_to_float_of_floats_clips_refuses_and_copies():
 def test_quantise_in_chunks_is_the_one_pass_rounding(bits, shape):
     rng = np.random.default_rng(5)
     a = rng.uniform(-0.1, 1.1, shape).astype(np.float32)
+    top = 255 if bits == 8 else 65535
+    k = rng.integers(0, top, a.size // 3)                 # ties: half-way between two levels
+    a.flat[::3] = ((k + 0.5) / top).astype(np.float32)
+    a.flat[1::5] = np.float32(np.arange(a.flat[1::5].size) % (top + 1)) / np.float32(top)
+    # float32 C-contiguous: the compiled one pass; a view: NumPy's steps in chunks
     np.testing.assert_array_equal(quantise(a, bits), _old_quantise(a, bits))
     view = a[::-1, ::2]                                   # not contiguous
     np.testing.assert_array_equal(quantise(view, bits), _old_quantise(view, bits))
-    a[-1, -1] = np.nan
-    with pytest.raises(InputError, match="NaN or infinite"):
-        quantise(a, bits)
+    for bad in (np.nan, np.inf, -np.inf, np.float32(1e38)):   # 1e38 * 65535 overflows
+        b = a.copy()
+        b[-1, -1] = bad
+        with pytest.raises(InputError, match="NaN or infinite"):
+            quantise(b, bits)
+        with pytest.raises(InputError, match="NaN or infinite"):
+            quantise(b[::-1], bits)
 
 
 def test_png_output_is_lossless():

@@ -1,11 +1,13 @@
 # cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True, initializedcheck=False
-"""Compiled core of :mod:`holo2d.png`: PNG row filters (ISO/IEC 15948, §9).
+"""Compiled core of :mod:`holo2d.png`: PNG row filters (ISO/IEC 15948, §9), and levels.
 
 Reading, each row's filter (None, Sub, Up, Average, Paeth) is undone and the
 row's samples are written as float32 in [0, 1] (``v / 255`` or ``v /
 65535``: :func:`holo2d.io.to_float`'s values), one pass over the inflated
 data.  Writing, every row gets the Up filter (its bytes minus the row
-above's), computed from the big-endian samples, one pass.
+above's), computed from the big-endian samples, one pass.  Before that, a
+float32 image's samples become 8- or 16-bit levels in one pass
+(:func:`quantise_float`, for :func:`holo2d.io.quantise`).
 """
 from libc.string cimport memcpy, memset
 
@@ -170,3 +172,62 @@ def up_filter_8(const unsigned char[:, ::1] rows, const unsigned char[::1] above
             out[y, 0] = 2
             for i in range(m):
                 out[y, 1 + i] = <unsigned char>(rows[y, i] - (above[i] if y == 0 else rows[y - 1, i]))
+
+
+
+cdef extern from *:
+    """
+    /* Samples as levels of 0..top (top < 2^23): rint(clip(top * v, 0, top)), the float32
+       product and round-half-to-even of :func:`holo2d.io.quantise`'s NumPy steps, one pass.
+       Adding and taking away 2^23 rounds a float in [0, 2^23) to the nearest integer, ties
+       to even, as rint does.  Returns 1 if a product is NaN or infinite (its level: 0). */
+    #if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+    #define HOLO2D_LEVELS_ATTR __attribute__((target_clones("avx2", "default"), optimize("no-trapping-math")))
+    #else
+    #define HOLO2D_LEVELS_ATTR
+    #endif
+    #define HOLO2D_LEVELS(NAME, T)                                                       \
+    HOLO2D_LEVELS_ATTR                                                                   \
+    static int NAME(const float *restrict v, T *restrict out, Py_ssize_t n, float top)   \
+    {                                                                                    \
+        int bad = 0;                                                                     \
+        for (Py_ssize_t i = 0; i < n; i++) {                                             \
+            float s = v[i] * top;                                                        \
+            const int finite = s - s == 0.0f;                                            \
+            bad |= !finite;                                                              \
+            s = finite ? s : 0.0f;                                                       \
+            s = s < 0.0f ? 0.0f : s;                                                     \
+            s = s > top ? top : s;                                                       \
+            s = (s + 8388608.0f) - 8388608.0f;                                           \
+            out[i] = (T)(int)s;                                                          \
+        }                                                                                \
+        return bad;                                                                      \
+    }
+    HOLO2D_LEVELS(holo2d_levels_8, unsigned char)
+    HOLO2D_LEVELS(holo2d_levels_16, unsigned short)
+    """
+    int holo2d_levels_8(const float *v, unsigned char *out, Py_ssize_t n, float top) noexcept nogil
+    int holo2d_levels_16(const float *v, unsigned short *out, Py_ssize_t n, float top) noexcept nogil
+
+
+def quantise_float(const float[::1] values, out, float top):
+    """``out[i] = rint(clip(top * values[i], 0, top))`` in float32, one pass (``out``: uint8
+    or uint16, as long as ``values``); 1 if a product is not finite, else 0
+    (:func:`holo2d.io.quantise`)."""
+    cdef unsigned char[::1] o8
+    cdef unsigned short[::1] o16
+    cdef Py_ssize_t n = values.shape[0]
+    cdef int bad
+    if out.dtype.itemsize == 1:
+        o8 = out
+        if o8.shape[0] != n:
+            raise ValueError("values and out differ in length")
+        with nogil:
+            bad = holo2d_levels_8(&values[0], &o8[0], n, top) if n else 0
+    else:
+        o16 = out
+        if o16.shape[0] != n:
+            raise ValueError("values and out differ in length")
+        with nogil:
+            bad = holo2d_levels_16(&values[0], &o16[0], n, top) if n else 0
+    return bad

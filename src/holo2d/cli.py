@@ -11,12 +11,20 @@ Exit codes: 0 success, 2 bad input or usage (one line on stderr), 1 a bug.
 """
 from __future__ import annotations
 
+import os
+
+# NumPy's OpenBLAS starts a thread per core that spins for about 0.1 s of CPU when NumPy is
+# imported, in every process, and holo2d's linear algebra is too small to gain from threads
+# (calibrating a 6000 x 3996 raw: the same wall time on one BLAS thread, 0.6-1.0 s less CPU).
+# The command line's own process keeps that core for the compiled core; a value the user
+# set is kept.  Read when NumPy loads: set before anything imports it.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import contextlib
 import functools
 import importlib
 import logging
 import math
-import os
 import sys
 from pathlib import Path
 

@@ -251,8 +251,10 @@ def quantise(image: np.ndarray, bits: int) -> np.ndarray:
 
     ``q = rint(clip(top * v, 0, top))`` in ``float32``, ``top`` = 255 or
     65535: exact for every level of either depth (a level ``q`` read back as
-    ``q / top`` returns to ``q``).  The arithmetic runs on :data:`CHUNK`
-    elements at a time, so no full-size float temporary is made.
+    ``q / top`` returns to ``q``).  A contiguous float32 image is converted
+    in one compiled pass (``holo2d._png.quantise_float``, the same numbers);
+    anything else runs on :data:`CHUNK` elements at a time, so no full-size
+    float temporary is made.
     """
     a = np.asarray(image)
     if np.issubdtype(a.dtype, np.integer):
@@ -261,6 +263,11 @@ def quantise(image: np.ndarray, bits: int) -> np.ndarray:
         a = to_float(a)
     top = np.float32(255 if bits == 8 else 65535)
     out = np.empty(a.shape, np.uint8 if bits == 8 else np.uint16)
+    if a.dtype == np.float32 and a.flags.c_contiguous and a.size:
+        from holo2d import _png           # the same steps in one compiled pass
+        if _png.quantise_float(a.reshape(-1), out.reshape(-1), top):
+            raise InputError("cannot write an image with NaN or infinite values")
+        return out
     blocks = [Ellipsis]
     if a.ndim >= 2 and a.size:           # blocks of whole rows, about CHUNK elements each
         rows = max(1, CHUNK // (a.size // a.shape[0]))
