@@ -56,6 +56,7 @@ CHILD = r'''
 import json, resource, sys, time
 t0 = time.perf_counter()
 from pathlib import Path
+import holo2d.cli  # noqa: F401  the command line's process settings (OpenBLAS on one thread)
 from holo2d import api
 from holo2d.camera import Camera
 from holo2d.io import read_image, write_image

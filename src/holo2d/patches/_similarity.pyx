@@ -42,6 +42,21 @@ cdef void _luma_box(const float[:, :, :, :, :] data, Py_ssize_t l, Py_ssize_t k,
     """Luma (weights . channels) of micro-image (l, k) inside the box into ``out`` (row stride ``ld``)."""
     cdef Py_ssize_t C = data.shape[4], v, u, c
     cdef double acc
+    cdef double w0, w1, w2
+    cdef Py_ssize_t su = data.strides[3], sc = data.strides[4]
+    cdef const char* px
+    if C == 3:   # the loop below, unrolled: the same sums in the same order
+        w0 = weights[0]
+        w1 = weights[1]
+        w2 = weights[2]
+        for v in range(v_lo, v_hi + 1):
+            px = <const char*>&data[l, k, v, u_lo, 0]
+            for u in range(u_hi - u_lo + 1):
+                out[(v - v_lo) * ld + u] = (
+                    ((0.0 + w0 * (<const float*>px)[0]) + w1 * (<const float*>(px + sc))[0])
+                    + w2 * (<const float*>(px + 2 * sc))[0])
+                px += su
+        return
     for v in range(v_lo, v_hi + 1):
         for u in range(u_lo, u_hi + 1):
             acc = 0.0
@@ -197,6 +212,10 @@ cdef void _line_lookups(const float[:, :, :, :, :] data, const double[::1] weigh
     cdef Py_ssize_t c_lo, a_lo, a_hi, rb, u0, v0, P, h, s, q, i, j, qm, c, al, base
     cdef Py_ssize_t r, p, n, c0, a0, x_start, x0, z
     cdef double val, ref_mean, ss_t, dm, st, s1, s2
+    cdef double w0 = weights[0] if C == 3 else 0.0, w1 = weights[1] if C == 3 else 0.0
+    cdef double w2 = weights[2] if C == 3 else 0.0
+    cdef Py_ssize_t su = data.strides[3], sc = data.strides[4]
+    cdef const char* px
     cdef float t
     cdef float* arow
     cdef const float* lrow
@@ -217,6 +236,13 @@ cdef void _line_lookups(const float[:, :, :, :, :] data, const double[::1] weigh
         if C == 1:
             for u in range(bu0, bu1 + 1):
                 line[row + (u - bu0) * step_u] = data[ln, kn, v, u, 0]
+        elif C == 3:   # the loop below, unrolled: the same sums in the same order
+            px = <const char*>&data[ln, kn, v, bu0, 0]
+            for u in range(bu1 - bu0 + 1):
+                line[row + u * step_u] = <float>(
+                    ((0.0 + w0 * (<const float*>px)[0]) + w1 * (<const float*>(px + sc))[0])
+                    + w2 * (<const float*>(px + 2 * sc))[0])
+                px += su
         else:
             for u in range(bu0, bu1 + 1):
                 val = 0.0
