@@ -109,6 +109,24 @@ def test_same_seed_same_bytes():
     assert n1.raw.tobytes() != n2.raw.tobytes()
 
 
+def test_raw_bytes_do_not_depend_on_the_thread_count():
+    """SPEC §6 for the simulator: the render kernel is compiled without fast-math (no
+    reassociation, no contraction), and each sensor row is summed by one thread."""
+    import numba
+    from holo2d.camera import Camera
+    cam = Camera(pitch_x=21.5, grid="hex", rotation=0.7)
+    before = numba.get_num_threads()
+    try:
+        raws = []
+        for n in (1, min(2, numba.config.NUMBA_NUM_THREADS)):
+            numba.set_num_threads(n)
+            raws.append(synthesize("three_planes", camera=cam, seed=3, aperture=0.9,
+                                   vignetting=0.3).raw.tobytes())
+    finally:
+        numba.set_num_threads(before)
+    assert raws[0] == raws[1]
+
+
 def test_gray_scenes():
     s = synthesize("periodic", gray=True)
     assert s.raw.ndim == 2 and s.gt().ndim == 2

@@ -226,7 +226,11 @@ def _axis_table(n, start, ss, off, pitch):
     return c, d
 
 
-@njit(cache=True, parallel=True, fastmath=True)
+# no fast-math: it let LLVM reassociate the sample sums and fuse multiply-adds as each CPU's
+# vector units suit, so the same scene could render to other bytes on another machine (or
+# from another compile); SPEC §6 asks for the same output from the same input.  It costs
+# about a fifth more time on hexagonal grids.
+@njit(cache=True, parallel=True)
 def render_kernel(out, x0, y0, ss, cam, lf, li, tex, abuf, cbuf, mbuf, vig, aper, ax, ay):
     """Render the sensor image ``out[r, c, :]`` (pixel (c, r) spans x0 + c .. x0 + c + 1).
 
