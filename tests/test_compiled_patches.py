@@ -57,6 +57,8 @@ for cam, shape in [(Camera(pitch_x=23.7, grid="hex", rotation=1.5), (300, 330, 3
     lf = light_field(rng.random(shape).astype(np.float32), cam)
     print(hashlib.sha256(similarity_map(lf, pov=(1.5, -2.0)).tobytes()).hexdigest())
     print(hashlib.sha256(np.ascontiguousarray(lf.data).tobytes()).hexdigest())  # the 4D view
+    from holo2d.aperture import mean_micro_image
+    print(hashlib.sha256(mean_micro_image(lf).tobytes()).hexdigest())  # its row sums
 """
 
 
@@ -69,9 +71,9 @@ def _hashes(threads):
 
 def test_similarity_map_same_bytes_for_any_thread_count():
     """Each micro-image writes only its own out[l, k] (and its own 4D-view samples): 1 and 3
-    threads give the same bytes."""
+    threads give the same bytes; so do the mean micro-image's row sums."""
     one, three = _hashes(1), _hashes(3)
-    assert len(one) == 4 and one == three
+    assert len(one) == 6 and one == three
 
 
 # ------------------------------------------------------- §4.2.2.1 / Eq. 16, compiled

@@ -107,6 +107,18 @@ def test_radial_gain_from_the_raw_finds_the_dark_gaps():
     np.testing.assert_allclose(g2, cam.aperture_gain(np.arange(g2.size) * step, 0.0))
 
 
+@pytest.mark.parametrize("grid", ["hex", "square"])
+def test_mean_micro_image_is_the_mean_over_the_micro_images(grid):
+    """The compiled row sums against NumPy's float64 mean, RGB and gray (and the same bytes
+    for 1 and 3 threads: tests/test_compiled_patches.py)."""
+    s, lf = scene("three_planes", grid=grid, aperture=0.8, pitch=22.5, micro_images=(9, 7))
+    gray = light_field(lf.image.mean(-1).astype(np.float32), lf.camera)
+    want = lf.data.mean(axis=(0, 1), dtype=np.float64).mean(-1)
+    np.testing.assert_allclose(mean_micro_image(lf), want, rtol=1e-12)
+    np.testing.assert_allclose(mean_micro_image(gray), gray.data.mean(axis=(0, 1), dtype=np.float64),
+                               rtol=1e-12)
+
+
 def test_a_neutral_lens_gain_leaves_the_thesis_kernel_unchanged():
     s, lf = scene("plane", grid="hex", aperture=0.0, pitch=24.0, micro_images=(12, 10))
     plain, wp, vp = project_blend(lf, 6.0, aperture=0.5, return_weights=True,

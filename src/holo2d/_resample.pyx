@@ -45,3 +45,42 @@ def samples(const float[:, :, ::1] image, const double[:, :, ::1] centres,
                     top = image[y0, x0, c] * (<float>1.0 - ax) + image[y0, x1, c] * ax
                     bottom = image[y1, x0, c] * (<float>1.0 - ax) + image[y1, x1, c] * ax
                     out[l, k, v, u, c] = top * (<float>1.0 - ay) + bottom * ay
+
+
+
+cdef extern from *:
+    """
+    /* o[i] += (double)row[i] for one contiguous row of n samples */
+    #if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+    __attribute__((target_clones("avx2", "default")))
+    #endif
+    static void holo2d_add_row(double *restrict o, const float *restrict row, Py_ssize_t n)
+    {
+        for (Py_ssize_t i = 0; i < n; i++)
+            o[i] += (double)row[i];
+    }
+    """
+    void holo2d_add_row(double *o, const float *row, Py_ssize_t n) noexcept nogil
+
+
+def row_sums(const float[:, :, :, :, :] data, double[:, :, :, ::1] out):
+    """``out[l, v, u, c] = sum_k data[l, k, v, u, c]`` in float64, ``k`` in order, a row of
+    micro-images per task (the numbers do not depend on the thread count)."""
+    cdef Py_ssize_t L = data.shape[0], K = data.shape[1], V = data.shape[2]
+    cdef Py_ssize_t U = data.shape[3], C = data.shape[4], l, k, v, u, c
+    # a micro-image row's samples lie side by side in the image (the usual 4D view)
+    cdef Py_ssize_t f = sizeof(float)
+    cdef bint packed = data.strides[4] == f and data.strides[3] == C * f
+    for l in prange(L, nogil=True, schedule="dynamic"):
+        for v in range(V):
+            for u in range(U):
+                for c in range(C):
+                    out[l, v, u, c] = 0.0
+        for k in range(K):
+            for v in range(V):
+                if packed and U > 0 and C > 0:
+                    holo2d_add_row(&out[l, v, 0, 0], &data[l, k, v, 0, 0], U * C)
+                    continue
+                for u in range(U):
+                    for c in range(C):
+                        out[l, v, u, c] += data[l, k, v, u, c]

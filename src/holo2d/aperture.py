@@ -42,10 +42,16 @@ def mean_micro_image(lf: LightField) -> np.ndarray:
     >>> mean_micro_image(lf).shape, float(mean_micro_image(lf)[5, 5])
     ((10, 10), 0.5)
     """
-    # over the micro-images first (float64 sums), then the channels: no full-size
-    # luminance copy of the 4D view
-    mean = lf.data.mean(axis=(0, 1), dtype=np.float64)
-    return mean.mean(axis=-1) if mean.ndim == 3 else mean
+    # over the micro-images first (float64 sums, a row of micro-images per thread in the
+    # compiled core), then the channels: no full-size luminance copy of the 4D view
+    from holo2d import _resample
+
+    data = lf.data if lf.data.ndim == 5 else lf.data[..., None]
+    L, K, V, U, C = data.shape
+    rows = np.empty((L, V, U, C))
+    _resample.row_sums(data, rows)
+    mean = rows.sum(axis=0) / (L * K)
+    return mean.mean(axis=-1) if lf.data.ndim == 5 else mean[..., 0]
 
 
 def radial_profile(image: np.ndarray, step: float = GAIN_STEP) -> np.ndarray:
