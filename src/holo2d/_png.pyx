@@ -50,8 +50,55 @@ cdef extern from *:
     }
     HOLO2D_PAETH_ROW(1)
     HOLO2D_PAETH_ROW(2)
-    HOLO2D_PAETH_ROW(3)
-    HOLO2D_PAETH_ROW(6)
+    /* RGB pixels (3 or 6 bytes): the bytes of a pixel side by side in the 16-bit lanes of one
+       vector (SSE2 on any x86-64), the predictor of all of them at once with masks; the
+       same integers as holo2d_paeth, byte by byte. */
+    typedef short holo2d_v8s __attribute__((vector_size(16)));
+    typedef unsigned char holo2d_v8b __attribute__((vector_size(8)));
+    /* a pixel's bytes in lanes 0 .. bpp - 1: one 8-byte load where 8 bytes lie inside the
+       row (lanes bpp .. 7 then hold the next pixel's, computed alongside and never stored),
+       else byte by byte (a partial load through memory would stall the next full one) */
+    static inline holo2d_v8s holo2d_load_px(const unsigned char *p, int bpp, int whole) {
+        holo2d_v8b x = {0};
+        if (whole)
+            memcpy(&x, p, 8);
+        else
+            for (int k = 0; k < bpp; k++)
+                x[k] = p[k];
+        return __builtin_convertvector(x, holo2d_v8s);
+    }
+    static inline holo2d_v8s holo2d_vabs(holo2d_v8s x) {
+        const holo2d_v8s m = x < 0;
+        return (x & ~m) | (-x & m);
+    }
+    #define HOLO2D_PAETH_ROW_V(BPP)                                                      \
+    static void holo2d_paeth_row_##BPP(unsigned char *cur, const unsigned char *prev,   \
+                                       Py_ssize_t n) {                                  \
+        Py_ssize_t i, k;                                                                \
+        for (k = 0; k < BPP && k < n; k++) cur[k] = (unsigned char)(cur[k] + prev[k]); \
+        if (n < 2 * BPP) return;                                                        \
+        holo2d_v8s a = holo2d_load_px(cur, BPP, n >= 8);                                \
+        holo2d_v8s c = holo2d_load_px(prev, BPP, n >= 8);                               \
+        const holo2d_v8s low = {255, 255, 255, 255, 255, 255, 255, 255};                \
+        for (i = BPP; i + BPP <= n; i += BPP) {                                         \
+            const int whole = i + 8 <= n;                                               \
+            const holo2d_v8s b = holo2d_load_px(prev + i, BPP, whole);                  \
+            const holo2d_v8s x = holo2d_load_px(cur + i, BPP, whole);                   \
+            const holo2d_v8s p = b - c, q = a - c;                                      \
+            const holo2d_v8s pa = holo2d_vabs(p), pb = holo2d_vabs(q);                  \
+            const holo2d_v8s pc = holo2d_vabs(p + q);                                   \
+            const holo2d_v8s m1 = pb <= pc, m2 = (pa <= pb) & (pa <= pc);               \
+            const holo2d_v8s bc = (b & m1) | (c & ~m1);                                 \
+            const holo2d_v8s pred = (a & m2) | (bc & ~m2);                              \
+            a = (x + pred) & low;                                                       \
+            const holo2d_v8b out = __builtin_convertvector(a, holo2d_v8b);              \
+            for (k = 0; k < BPP; k++)                                                   \
+                cur[i + k] = out[k];                                                    \
+            c = b;                                                                      \
+        }                                                                               \
+    }
+    HOLO2D_PAETH_ROW_V(3)
+    HOLO2D_PAETH_ROW_V(6)
     """
     void holo2d_paeth_row_1(unsigned char *cur, const unsigned char *prev, Py_ssize_t n) noexcept nogil
     void holo2d_paeth_row_2(unsigned char *cur, const unsigned char *prev, Py_ssize_t n) noexcept nogil
