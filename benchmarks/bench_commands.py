@@ -73,9 +73,13 @@ def main(argv=None):
     ap.add_argument("--method", default=None, help="extract --method (default: holo2d's)")
     args = ap.parse_args(argv)
     args.data.mkdir(parents=True, exist_ok=True)
-    versions = {"current": dict(os.environ)}
+    # the children may write and use byte code, as the package has it after `pip install .`
+    # (which compiles it): with PYTHONDONTWRITEBYTECODE set, every run would compile holo2d's
+    # sources again (0.2 s of a small command, measured)
+    base_env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    versions = {"current": base_env}
     if args.baseline_src:
-        versions["baseline"] = dict(os.environ, PYTHONPATH=str(args.baseline_src))
+        versions["baseline"] = dict(base_env, PYTHONPATH=str(args.baseline_src))
     exe = [sys.executable, "-m", "holo2d"]
     print(f"load average before: {os.getloadavg()[0]:.2f}; {os.cpu_count()} CPUs")
     print("| case | version | wall median (min-max) s | CPU s | cores busy | peak GiB |")

@@ -25,6 +25,7 @@ frame size of thesis Table 5.6), the textured slanted surface of
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -89,9 +90,13 @@ print(json.dumps({"frames": len(paths), "whole_s": whole, "steady_s": steady,
 '''
 
 
+# the children may write and use byte code, as the package has it after `pip install .`
+_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def _timed(cmd):
     t = time.perf_counter()
-    r = subprocess.run(cmd, capture_output=True, text=True)
+    r = subprocess.run(cmd, capture_output=True, text=True, env=_ENV)
     wall = time.perf_counter() - t
     if r.returncode:
         raise RuntimeError(r.stderr)
