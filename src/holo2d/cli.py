@@ -19,6 +19,11 @@ import os
 # The command line's own process keeps that core for the compiled core; a value the user
 # set is kept.  Read when NumPy loads: set before anything imports it.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# NumPy asks the kernel for huge pages for every big array; where transparent huge pages are
+# "madvise" with direct compaction (a common default), each 2 MiB fault compacts and zeroes
+# memory on the spot: on a 6000 x 3996 raw 0.3-0.7 s more system time than 4 KiB pages, and
+# no kernel ran faster with them (a 1080p frame: the same time either way).
+os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
 
 import contextlib
 import functools
