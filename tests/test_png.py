@@ -5,6 +5,8 @@ import zlib
 import imagecodecs
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from PIL import Image
 
 from holo2d import png
@@ -68,6 +70,32 @@ def test_other_layouts_and_broken_streams_are_left_to_libpng(inflating):
     for data in (imagecodecs.png_encode(rgba), palette, transparent, cut, bytes(corrupt),
                  b"not a png"):
         assert png.read_float(data) is None
+
+
+@pytest.mark.parametrize("bits", [8, 16])
+@pytest.mark.parametrize("shape", [(37, 53), (64, 45, 3), (1, 1, 3)])
+def test_a_float_image_is_encoded_as_its_quantised_levels(bits, shape, monkeypatch):
+    """encode(float32, bits): each strip makes its own levels; the bytes of encode(quantise)."""
+    from holo2d import threads
+    from holo2d.errors import InputError
+    from holo2d.io import quantise
+    rng = np.random.default_rng(8)
+    img = rng.uniform(-0.05, 1.05, shape).astype(np.float32)
+    monkeypatch.setattr(png, "STRIP", 500)          # many strips, the Up filter across them
+    want = png.encode(quantise(img, bits))
+    for n in (1, 3):
+        with threads.limited(n):
+            assert png.encode(img, bits) == want
+    img[-1, -1] = np.nan
+    with pytest.raises(InputError, match="NaN or infinite"):
+        png.encode(img, bits)
+
+
+@given(st.binary(max_size=3000), st.binary(max_size=70000), st.integers(0, 3))
+@settings(max_examples=60, deadline=None)
+def test_adler32_of_strips_combines_into_that_of_the_whole(a, b, skew):
+    b = b * (1 + skew)                              # lengths past the modulus 65521 too
+    assert png._adler32_combine(zlib.adler32(a), zlib.adler32(b), len(b)) == zlib.adler32(a + b)
 
 
 def test_encoded_chunks_have_valid_crcs_and_one_stream():

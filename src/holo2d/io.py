@@ -289,10 +289,13 @@ def encode_image(image, suffix: str, bits: int = 8) -> bytes:
         raise InputError(f"bit depth {bits} is not supported; use 8 or 16")
     if suffix == ".bmp" and bits != 8:
         raise InputError("BMP holds 8 bits per channel only; use PNG or TIFF for 16 bits")
-    q = quantise(image, bits)
-    if suffix == ".png":           # Up filter, ISA-L deflate in parallel strips (holo2d.png)
+    if suffix == ".png":           # levels, Up filter, ISA-L deflate in parallel strips (holo2d.png)
         from holo2d import png
-        return png.encode(q)
+        a = np.asarray(image)
+        if a.dtype == np.float32 and a.flags.c_contiguous:
+            return png.encode(a, bits)  # quantised strip by strip: no whole integer copy
+        return png.encode(quantise(a, bits))
+    q = quantise(image, bits)
     if suffix in (".tif", ".tiff"):
         import io as _io
         import tifffile

@@ -17,12 +17,12 @@ installed) and the row filters of ISO/IEC 15948 §9 through the compiled core
   :data:`ONE_SHOT` bytes (a video frame) is inflated in one call by
   libdeflate (``imagecodecs.deflate_decode``), which takes half ISA-L's
   time;
-* :func:`encode` cuts the image into strips of :data:`STRIP` bytes, gives
-  every row the Up filter and deflates each strip (ISA-L level
-  :data:`LEVEL`) in a pool of threads, each strip ending on a byte boundary
-  (a sync flush) so that the strips join into one zlib stream, as pigz
-  does.  The strips depend on the image alone, so the bytes do not depend on
-  the number of threads.
+* :func:`encode` cuts the image into strips of :data:`STRIP` bytes; in a
+  pool of threads each strip's rows become levels (from a float32 image),
+  get the Up filter and are deflated (ISA-L level :data:`LEVEL`), ending on
+  a byte boundary (a sync flush), so that the strips, one IDAT chunk each,
+  join into one zlib stream, as pigz does.  The strips depend on the image
+  alone, so the bytes do not depend on the number of threads.
 
 Only the common layout is handled: colour type 0 or 2, 8 or 16 bits, not
 interlaced, no transparency chunk; for anything else (or a stream that does
@@ -49,9 +49,7 @@ SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: zlib-ng's level 2 and as small on the scenes of docs/benchmarks.md)
 LEVEL = 1
 #: filtered bytes per strip deflated on its own by :func:`encode`
-STRIP = 1 << 21
-#: bytes per IDAT chunk written
-IDAT_SIZE = 1 << 22
+STRIP = 1 << 20
 #: inflated bytes per band of rows undone by :func:`read_float`
 _BAND = 1 << 20
 #: up to this many inflated bytes :func:`read_float` inflates in one call (libdeflate)
@@ -178,39 +176,83 @@ def _inflate_beside(idat, buf, offset, h, row_len, undo) -> bool:
     return progress[2]
 
 
-def _deflate_strip(flat, above, rows, y0, y1, filt, last):
-    """Up-filter rows ``y0 .. y1 - 1`` into ``rows`` and deflate them (raw, no header).
+def _adler32_combine(a1: int, a2: int, len2: int) -> int:
+    """The Adler-32 of ``A + B`` from that of ``A``, that of ``B`` and ``len(B)`` (RFC 1950 §8.2).
 
-    Every strip but the last ends with a sync flush (an empty stored block),
-    which leaves the stream on a byte boundary with the strip complete.
+    Adler-32 is ``s1 = 1 + sum(bytes)``, ``s2 = sum of the running s1``, both
+    mod 65521: appending ``B`` adds its byte sum to ``s1``, and to ``s2`` its
+    own ``s2`` plus ``len(B)`` times ``A``'s ``s1`` (less the 1 ``B``'s sums
+    started from).
+
+    Examples
+    --------
+    >>> a, b = b"holo", b"scopic"
+    >>> _adler32_combine(zlib.adler32(a), zlib.adler32(b), len(b)) == zlib.adler32(a + b)
+    True
     """
-    filt(flat[y0:y1], above if y0 == 0 else flat[y0 - 1], rows[y0:y1])
+    base = 65521
+    s1a, s2a = a1 & 0xFFFF, a1 >> 16
+    s1b, s2b = a2 & 0xFFFF, a2 >> 16
+    s1 = (s1a + s1b - 1) % base
+    s2 = (s2a + s2b + len2 * s1a - len2) % base
+    return (s2 << 16) | s1
+
+
+def _deflate_strip(flat, y0, y1, depth, top, last):
+    """Rows ``y0 .. y1 - 1`` as one IDAT chunk's worth of deflate data: ``(data, adler, n)``.
+
+    The rows (and the one above, for the Up filter) are made levels of
+    ``0 .. top`` first when ``flat`` is float32 (``holo2d.io.quantise``'s
+    numbers), Up-filtered into this strip's own buffer and deflated (raw, no
+    header); every strip but the last ends with a sync flush (an empty stored
+    block), which leaves the stream on a byte boundary with the strip complete.
+    ``adler`` is the Adler-32 of the ``n`` filtered bytes.
+    """
+    from holo2d import _png
+
+    src = flat[max(0, y0 - 1):y1]
+    if flat.dtype == np.float32:
+        levels = np.empty(src.shape, np.uint8 if depth == 8 else np.uint16)
+        if _png.quantise_float(src.reshape(-1), levels.reshape(-1), np.float32(top)):
+            from holo2d.errors import InputError
+            raise InputError("cannot write an image with NaN or infinite values")
+        src = levels
+    above = src[0] if y0 > 0 else np.zeros(src.shape[1], src.dtype)
+    rows = np.empty((y1 - y0, src.shape[1] * depth // 8 + 1), np.uint8)
+    (_png.up_filter_16 if depth == 16 else _png.up_filter_8)(src[1:] if y0 > 0 else src, above, rows)
     c = codec.compressobj(LEVEL, zlib.DEFLATED, -15)
-    return c.compress(rows[y0:y1]) + c.flush(zlib.Z_FINISH if last else zlib.Z_SYNC_FLUSH)
+    data = c.compress(rows) + c.flush(zlib.Z_FINISH if last else zlib.Z_SYNC_FLUSH)
+    return data, codec.adler32(rows), rows.size
 
 
-def encode(q: np.ndarray) -> bytes:
-    """PNG bytes of a gray or RGB ``uint8``/``uint16`` image ``(H, W[, 3])``.
+def encode(image: np.ndarray, bits: int | None = None) -> bytes:
+    """PNG bytes of a gray or RGB image ``(H, W[, 3])``.
 
-    Rows with the Up filter, deflated in strips of :data:`STRIP` bytes by up
-    to :func:`holo2d.threads.num_threads` threads, joined into one zlib
-    stream (RFC 1950: a header, the strips, the Adler-32 of all filtered
-    bytes).  The same bytes for any number of threads.
+    ``image`` holds ``uint8`` or ``uint16`` levels, or is ``float32`` in [0, 1]
+    with ``bits`` (8 or 16): then every strip makes its own rows levels
+    (:func:`holo2d.io.quantise`'s numbers), so that no whole-image integer copy
+    is made and the conversion runs on all threads.  Rows with the Up filter,
+    deflated in strips of :data:`STRIP` bytes by up to
+    :func:`holo2d.threads.num_threads` threads, one IDAT chunk per strip,
+    which join into one zlib stream (RFC 1950: a header, the strips, the
+    Adler-32 of all filtered bytes, combined from the strips').  The same
+    bytes for any number of threads.
     """
-    from holo2d import _png, threads
+    from holo2d import threads
 
-    q = np.ascontiguousarray(q)
-    h, w = q.shape[:2]
-    channels = 1 if q.ndim == 2 else q.shape[2]
-    depth = 16 if q.dtype == np.uint16 else 8
-    m = w * channels
-    flat = q.reshape(h, m)
-    rows = np.empty((h, m * depth // 8 + 1), np.uint8)
-    filt = _png.up_filter_16 if depth == 16 else _png.up_filter_8
-    above = np.zeros(m, q.dtype)
-    step = max(1, STRIP // rows.shape[1])
-    bands = [(y0, min(h, y0 + step)) for y0 in range(0, h, step)]
-    jobs = [(flat, above, rows, y0, y1, filt, y1 == h) for y0, y1 in bands]
+    image = np.ascontiguousarray(image)
+    h, w = image.shape[:2]
+    channels = 1 if image.ndim == 2 else image.shape[2]
+    if image.dtype == np.float32:
+        if bits not in (8, 16):
+            raise ValueError("a float32 image needs bits=8 or bits=16")
+        depth = bits
+    else:
+        depth = 16 if image.dtype == np.uint16 else 8
+    top = 255 if depth == 8 else 65535
+    flat = image.reshape(h, w * channels)
+    step = max(1, STRIP // (w * channels * depth // 8 + 1))
+    jobs = [(flat, y0, min(h, y0 + step), depth, top, y0 + step >= h) for y0 in range(0, h, step)]
     n = min(threads.num_threads(), len(jobs))
     if n > 1:
         from concurrent.futures import ThreadPoolExecutor
@@ -218,15 +260,15 @@ def encode(q: np.ndarray) -> bytes:
             strips = list(pool.map(lambda job: _deflate_strip(*job), jobs))
     else:
         strips = [_deflate_strip(*job) for job in jobs]
-    adler = codec.adler32(rows)
-    del rows
-    stream = b"".join([b"\x78\x01", *strips, struct.pack(">I", adler & 0xFFFFFFFF)])
-    del strips
+    adler = 1
+    for _, a, size in strips:
+        adler = _adler32_combine(adler, a, size)
     colour = 2 if channels == 3 else 0
+    bodies = [data for data, _, _ in strips]
+    bodies[0] = b"\x78\x01" + bodies[0]
+    bodies[-1] = bodies[-1] + struct.pack(">I", adler & 0xFFFFFFFF)
     parts = [SIGNATURE, _chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, depth, colour, 0, 0, 0))]
-    view = memoryview(stream)
-    for i in range(0, max(len(stream), 1), IDAT_SIZE):
-        parts.append(_chunk(b"IDAT", view[i:i + IDAT_SIZE]))
+    parts += [_chunk(b"IDAT", body) for body in bodies]
     parts.append(_chunk(b"IEND", b""))
     return b"".join(parts)
 
