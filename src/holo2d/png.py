@@ -56,6 +56,8 @@ _BAND = 1 << 20
 ONE_SHOT = 1 << 25
 #: compressed bytes handed to the inflater at a time
 _PIECE = 1 << 20
+#: bytes of the output buffer faulted in ahead of the inflater at a time
+_POPULATE = 1 << 24
 
 
 def _chunks(data: bytes):
@@ -152,6 +154,32 @@ def read_float(data: bytes) -> np.ndarray | None:
     return out if _inflate_beside(idat, buf, offset, h, row_bytes + 1, undo) else None
 
 
+_MADV_POPULATE_WRITE = 23     # Linux 5.14+: fault pages in for writing, leaving their data
+_madvise = []
+
+
+def _populate(buf, start, end) -> bool:
+    """Fault in ``buf[start:end]``'s pages for writing, their contents unchanged; False
+    where the system cannot (then the first write to each page faults it in, as usual).
+
+    Safe while another thread writes there: no byte is written.
+    """
+    if not _madvise:
+        try:
+            import ctypes
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.madvise.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int]
+            _madvise.append(libc.madvise)
+        except (OSError, AttributeError):   # not Linux / no libc symbol
+            _madvise.append(None)
+    if _madvise[0] is None:
+        return False
+    page = 4096
+    addr = buf.ctypes.data + start
+    lo = addr - addr % page
+    return _madvise[0](lo, addr + (end - start) - lo, _MADV_POPULATE_WRITE) == 0
+
+
 def _inflate_beside(idat, buf, offset, h, row_len, undo) -> bool:
     """Inflate ``idat`` into ``buf[offset:]`` in a thread while ``undo(y0, y1)`` runs on
     each band of rows as soon as it has arrived; whether the stream and its rows were whole."""
@@ -162,6 +190,12 @@ def _inflate_beside(idat, buf, offset, h, row_len, undo) -> bool:
     band = max(1, _BAND // row_len)
     cond = progress[3]
     try:
+        # the inflater is the slower of the two: this thread takes over its first touch of
+        # the pages it will write (and then of the float rows' own), ahead of it
+        for start in range(offset, buf.size, _POPULATE):
+            if progress[0] < start and not _populate(buf, start, min(buf.size, start + _POPULATE)):
+                break
+        _populate(buf, 0, offset)
         for y0 in range(0, h, band):
             y1 = min(h, y0 + band)
             with cond:
