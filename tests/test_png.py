@@ -54,6 +54,21 @@ def test_read_float_is_to_float_of_libpng_for_every_row_filter(q, name, inflatin
     np.testing.assert_array_equal(got, want)
 
 
+@pytest.mark.parametrize("can_populate", [True, False])
+def test_pipelined_read_with_and_without_populating_pages_ahead(can_populate, monkeypatch):
+    """The filter thread faults in the inflater's pages ahead of it where the system can
+    (madvise); where it cannot, the inflater's own writes do: the same pixels."""
+    monkeypatch.setattr(png, "ONE_SHOT", 0)
+    monkeypatch.setattr(png, "_POPULATE", 4096)          # many populated slices
+    if not can_populate:
+        monkeypatch.setattr(png, "_madvise", [None])
+    q = np.random.default_rng(9).integers(0, 65536, (120, 97, 3), dtype=np.uint16)
+    data = imagecodecs.png_encode(q, level=6, filter=FILTERS["paeth"])
+    if not can_populate:
+        assert not png._populate(np.zeros(8192, np.uint8), 0, 8192)
+    np.testing.assert_array_equal(png.read_float(data), to_float(q))
+
+
 def test_other_layouts_and_broken_streams_are_left_to_libpng(inflating):
     rgba = np.zeros((4, 5, 4), np.uint8)
     gray = np.arange(20, dtype=np.uint8).reshape(4, 5)
