@@ -165,13 +165,16 @@ def _populate(buf, start, end) -> bool:
     Safe while another thread writes there: no byte is written.
     """
     if not _madvise:
-        try:
-            import ctypes
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.madvise.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int]
-            _madvise.append(libc.madvise)
-        except (OSError, AttributeError):   # not Linux / no libc symbol
-            _madvise.append(None)
+        import sys
+        fn = None
+        if sys.platform.startswith("linux"):   # the advice's number means other things elsewhere
+            try:
+                import ctypes
+                fn = ctypes.CDLL(None, use_errno=True).madvise
+                fn.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int]
+            except (OSError, AttributeError):   # no libc symbol
+                fn = None
+        _madvise.append(fn)
     if _madvise[0] is None:
         return False
     page = 4096
