@@ -163,3 +163,10 @@ def test_wide_micro_images_are_plenoptic2_without_a_score(monkeypatch):
     monkeypatch.setattr(plenoptic1, "optics_score", lambda lf: pytest.fail("score computed"))
     kind, score = detect_optics(lf)
     assert kind == "p2" and np.isnan(score)
+
+
+@pytest.mark.parametrize("shape", [(0, 5), (4, 0, 3), (4, 5, 4), (4, 5, 1, 1), (7,)])
+@pytest.mark.parametrize("suffix", [".png", ".tif", ".bmp"])
+def test_an_image_that_is_neither_gray_nor_rgb_is_refused_in_one_line(shape, suffix):
+    with pytest.raises(InputError, match="gray .H, W. or RGB .H, W, 3."):
+        encode_image(np.zeros(shape, np.float32), suffix)

@@ -289,9 +289,12 @@ def encode_image(image, suffix: str, bits: int = 8) -> bytes:
         raise InputError(f"bit depth {bits} is not supported; use 8 or 16")
     if suffix == ".bmp" and bits != 8:
         raise InputError("BMP holds 8 bits per channel only; use PNG or TIFF for 16 bits")
+    a = np.asarray(image)
+    if a.ndim not in (2, 3) or (a.ndim == 3 and a.shape[2] != 3) or a.size == 0:
+        raise InputError(f"cannot write an image of shape {a.shape}: give a gray (H, W) or "
+                         "RGB (H, W, 3) image with at least one pixel")
     if suffix == ".png":           # levels, Up filter, ISA-L deflate in parallel strips (holo2d.png)
         from holo2d import png
-        a = np.asarray(image)
         if a.dtype == np.float32 and a.flags.c_contiguous:
             return png.encode(a, bits)  # quantised strip by strip: no whole integer copy
         return png.encode(quantise(a, bits))
