@@ -170,3 +170,17 @@ def test_wide_micro_images_are_plenoptic2_without_a_score(monkeypatch):
 def test_an_image_that_is_neither_gray_nor_rgb_is_refused_in_one_line(shape, suffix):
     with pytest.raises(InputError, match="gray .H, W. or RGB .H, W, 3."):
         encode_image(np.zeros(shape, np.float32), suffix)
+
+
+def test_a_raw_read_ahead_is_the_file_and_anything_unusual_is_left_to_read_image(tmp_path):
+    """The command line reads a PNG raw's bytes while it loads its modules (cli._read_ahead)."""
+    from holo2d.cli import _read_ahead
+    a = np.random.default_rng(10).integers(0, 65536, (30, 41, 3)).astype(np.uint16)
+    p = tmp_path / "raw.png"
+    p.write_bytes(imagecodecs.png_encode(a))
+    data = _read_ahead(p)()
+    assert data == p.read_bytes()
+    np.testing.assert_array_equal(read_image(p, data=data), read_image(p))
+    (tmp_path / "raw.tif").write_bytes(b"II*\x00")
+    for other in (tmp_path / "missing.png", tmp_path, tmp_path / "raw.tif"):
+        assert _read_ahead(other)() is None

@@ -41,6 +41,40 @@ from holo2d.progress import set_quiet
 
 log = logging.getLogger("holo2d")
 
+def _read_ahead(path):
+    """Start reading a PNG file's bytes in a thread; a function that returns them (or None).
+
+    The interpreter spends 0.1-0.2 s loading NumPy and holo2d before a raw is read;
+    a big raw's file (110 MB for 6000 x 3996 at 16 bits) is read meanwhile, the
+    read releasing the GIL.  Anything unusual (not a plain .png file, an error)
+    gives None, and the file is read, and its problem reported, as usual.
+    """
+    import threading
+
+    p = Path(path)
+    try:
+        if p.suffix.lower() != ".png" or not p.is_file():
+            return lambda: None
+    except OSError:
+        return lambda: None
+    box = []
+
+    def read():
+        try:
+            box.append(p.read_bytes())
+        except OSError:
+            pass
+
+    thread = threading.Thread(target=read, name="holo2d-read-ahead", daemon=True)
+    thread.start()
+
+    def result():
+        thread.join()
+        return box[0] if box else None
+
+    return result
+
+
 def common_options(func):
     """Add ``--verbose`` / ``--quiet`` to a click command and apply them."""
 
@@ -342,6 +376,7 @@ def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, r
       holo2d extract shot.mp4 -o shot_2d.mp4 --camera cam.toml       (video)
       holo2d extract 'frames/*.png' -o frames_2d/ --pitch 28        (sequence)
     """
+    ahead = _read_ahead(raw)  # while NumPy and holo2d load
     import numpy as np
 
     from holo2d import api
@@ -396,7 +431,8 @@ def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, r
 
     outputs = _single_outputs(raw, out, api.view_povs(stereo, grid_views, view_step, pov_xy),
                               patches, side_by_side, anaglyph, patch_map, overwrite)
-    image = api.read(raw)
+    from holo2d.io import read_image
+    image = read_image(raw, data=ahead())
     cam = _camera(opts)
     gain = _gain(image, exposure)
     lf = api.prepare(image, cam, owned=True)  # read's own float image: no copy

@@ -67,13 +67,15 @@ def _png_header(data: bytes):
             data[24], data[25], data[28])
 
 
-def _decode(path: Path, as_float: bool = False) -> np.ndarray:
+def _decode(path: Path, as_float: bool = False, data: bytes | None = None) -> np.ndarray:
     """The file's pixels: its integers, or (``as_float``, gray or RGB 8/16-bit PNGs
-    only) already the ``float32`` image of :func:`to_float`."""
+    only) already the ``float32`` image of :func:`to_float`.  ``data``: the PNG file's
+    bytes, when they were read already."""
     suffix = path.suffix.lower()
     if suffix == ".png":
         import imagecodecs
-        data = path.read_bytes()
+        if data is None:
+            data = path.read_bytes()
         header = _png_header(data)
         if header is not None:
             w, h = header[:2]
@@ -96,13 +98,16 @@ def _decode(path: Path, as_float: bool = False) -> np.ndarray:
         return np.asarray(im)
 
 
-def read_image(path) -> np.ndarray:
+def read_image(path, *, data: bytes | None = None) -> np.ndarray:
     """Read an image file into ``float32`` [0, 1], gray ``(H, W)`` or RGB ``(H, W, 3)``.
 
     Parameters
     ----------
     path : str or Path
         A PNG, TIFF, BMP or JPEG file, 8 or 16 bit, gray, RGB or RGBA.
+    data : bytes, optional
+        The PNG file's bytes, read already (the command line reads them while
+        the interpreter loads its modules); the file is still checked.
 
     Returns
     -------
@@ -133,7 +138,7 @@ def read_image(path) -> np.ndarray:
     if path.stat().st_size == 0:
         raise InputError(f"cannot read '{path}': the file is empty")
     try:
-        raw = _decode(path, as_float=True)
+        raw = _decode(path, as_float=True, data=data)
     except InputError:
         raise
     except Exception:  # decoders raise many types for corrupt data
