@@ -178,8 +178,10 @@ def test_a_raw_read_ahead_is_the_file_and_anything_unusual_is_left_to_read_image
     a = np.random.default_rng(10).integers(0, 65536, (30, 41, 3)).astype(np.uint16)
     p = tmp_path / "raw.png"
     p.write_bytes(imagecodecs.png_encode(a))
-    data = _read_ahead(p)()
+    ahead = _read_ahead(p)
+    data = ahead()
     assert data == p.read_bytes()
+    assert ahead() is None                                # handed over, not kept (memory)
     np.testing.assert_array_equal(read_image(p, data=data), read_image(p))
     (tmp_path / "raw.tif").write_bytes(b"II*\x00")
     for other in (tmp_path / "missing.png", tmp_path, tmp_path / "raw.tif"):

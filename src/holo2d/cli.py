@@ -68,9 +68,9 @@ def _read_ahead(path):
     thread = threading.Thread(target=read, name="holo2d-read-ahead", daemon=True)
     thread.start()
 
-    def result():
+    def result():  # handed over once, not kept: the bytes are freed once decoded
         thread.join()
-        return box[0] if box else None
+        return box.pop() if box else None
 
     return result
 
