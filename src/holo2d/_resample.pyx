@@ -70,7 +70,7 @@ def row_sums(const float[:, :, :, :, :] data, double[:, :, :, ::1] out):
     cdef Py_ssize_t U = data.shape[3], C = data.shape[4], l, k, v, u, c
     # a micro-image row's samples lie side by side in the image (the usual 4D view)
     cdef Py_ssize_t f = sizeof(float)
-    cdef bint packed = data.strides[4] == f and data.strides[3] == C * f
+    cdef bint packed = (C == 1 or data.strides[4] == f) and data.strides[3] == C * f
     for l in prange(L, nogil=True, schedule="dynamic"):
         for v in range(V):
             for u in range(U):

@@ -177,7 +177,8 @@ def _populate(buf, start, end) -> bool:
         _madvise.append(fn)
     if _madvise[0] is None:
         return False
-    page = 4096
+    import mmap
+    page = mmap.PAGESIZE
     addr = buf.ctypes.data + start
     lo = addr - addr % page
     return _madvise[0](lo, addr + (end - start) - lo, _MADV_POPULATE_WRITE) == 0
@@ -279,6 +280,8 @@ def encode(image: np.ndarray, bits: int | None = None) -> bytes:
 
     image = np.ascontiguousarray(image)
     h, w = image.shape[:2]
+    if h == 0 or w == 0:
+        raise ValueError(f"a PNG holds at least one pixel, got a {w}x{h} image")
     channels = 1 if image.ndim == 2 else image.shape[2]
     if image.dtype == np.float32:
         if bits not in (8, 16):
