@@ -12,8 +12,9 @@ installed) and the row filters of ISO/IEC 15948 §9 through the compiled core
   samples to ``v / 255`` or ``v / 65535``: the values of
   ``holo2d.io.to_float(imagecodecs.png_decode(data))``, with no integer
   image beside the float one.  A big image is inflated in a thread (ISA-L)
-  while the calling thread undoes each band of rows as soon as it has
-  arrived, in the time of the slower of the two; one of up to
+  while the calling thread faults in the pages the inflater will write
+  (Linux) and undoes each band of rows as soon as it has arrived, in the
+  time of the slower of the two; one of up to
   :data:`ONE_SHOT` bytes (a video frame) is inflated in one call by
   libdeflate (``imagecodecs.deflate_decode``), which takes half ISA-L's
   time;
