@@ -237,25 +237,22 @@ def _adler32_combine(a1: int, a2: int, len2: int) -> int:
     return (s2 << 16) | s1
 
 
-def _deflate_strip(flat, y0, y1, depth, top, last):
+def _deflate_strip(flat, y0, y1, depth, last):
     """Rows ``y0 .. y1 - 1`` as one IDAT chunk's worth of deflate data: ``(data, adler, n)``.
 
-    The rows (and the one above, for the Up filter) are made levels of
-    ``0 .. top`` first when ``flat`` is float32 (``holo2d.io.quantise``'s
-    numbers), Up-filtered into this strip's own buffer and deflated (raw, no
-    header); every strip but the last ends with a sync flush (an empty stored
-    block), which leaves the stream on a byte boundary with the strip complete.
+    The rows (and the one above, for the Up filter) are made ``depth``-bit
+    levels first when ``flat`` is float32 (:func:`holo2d.io.quantise`),
+    Up-filtered into this strip's own buffer and deflated (raw, no header);
+    every strip but the last ends with a sync flush (an empty stored block),
+    which leaves the stream on a byte boundary with the strip complete.
     ``adler`` is the Adler-32 of the ``n`` filtered bytes.
     """
     from holo2d import _png
 
     src = flat[max(0, y0 - 1):y1]
     if flat.dtype == np.float32:
-        levels = np.empty(src.shape, np.uint8 if depth == 8 else np.uint16)
-        if _png.quantise_float(src.reshape(-1), levels.reshape(-1), np.float32(top)):
-            from holo2d.errors import InputError
-            raise InputError("cannot write an image with NaN or infinite values")
-        src = levels
+        from holo2d.io import quantise   # its one compiled pass, on these rows alone
+        src = quantise(src, depth)
     above = src[0] if y0 > 0 else np.zeros(src.shape[1], src.dtype)
     rows = np.empty((y1 - y0, src.shape[1] * depth // 8 + 1), np.uint8)
     (_png.up_filter_16 if depth == 16 else _png.up_filter_8)(src[1:] if y0 > 0 else src, above, rows)
@@ -290,10 +287,9 @@ def encode(image: np.ndarray, bits: int | None = None) -> bytes:
         depth = bits
     else:
         depth = 16 if image.dtype == np.uint16 else 8
-    top = 255 if depth == 8 else 65535
     flat = image.reshape(h, w * channels)
     step = max(1, STRIP // (w * channels * depth // 8 + 1))
-    jobs = [(flat, y0, min(h, y0 + step), depth, top, y0 + step >= h) for y0 in range(0, h, step)]
+    jobs = [(flat, y0, min(h, y0 + step), depth, y0 + step >= h) for y0 in range(0, h, step)]
     n = min(threads.num_threads(), len(jobs))
     if n > 1:
         from concurrent.futures import ThreadPoolExecutor
