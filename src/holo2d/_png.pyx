@@ -9,6 +9,7 @@ above's), computed from the big-endian samples, one pass.  Before that, a
 float32 image's samples become 8- or 16-bit levels in one pass
 (:func:`quantise_float`, for :func:`holo2d.io.quantise`).
 """
+cimport cython
 from libc.string cimport memcpy, memset
 
 
@@ -257,24 +258,24 @@ cdef extern from *:
     int holo2d_levels_16(const float *v, unsigned short *out, Py_ssize_t n, float top) noexcept nogil
 
 
-def quantise_float(const float[::1] values, out, float top):
+ctypedef fused level_t:
+    unsigned char
+    unsigned short
+
+
+def quantise_float(const float[::1] values, level_t[::1] out, float top):
     """``out[i] = rint(clip(top * values[i], 0, top))`` in float32, one pass (``out``: uint8
     or uint16, as long as ``values``); 1 if a product is not finite, else 0
     (:func:`holo2d.io.quantise`)."""
-    cdef unsigned char[::1] o8
-    cdef unsigned short[::1] o16
     cdef Py_ssize_t n = values.shape[0]
-    cdef int bad
-    if out.dtype.itemsize == 1:
-        o8 = out
-        if o8.shape[0] != n:
-            raise ValueError("values and out differ in length")
-        with nogil:
-            bad = holo2d_levels_8(&values[0], &o8[0], n, top) if n else 0
-    else:
-        o16 = out
-        if o16.shape[0] != n:
-            raise ValueError("values and out differ in length")
-        with nogil:
-            bad = holo2d_levels_16(&values[0], &o16[0], n, top) if n else 0
+    cdef int bad = 0
+    if out.shape[0] != n:
+        raise ValueError("values and out differ in length")
+    if n == 0:
+        return 0
+    with nogil:
+        if level_t is cython.uchar:
+            bad = holo2d_levels_8(&values[0], &out[0], n, top)
+        else:
+            bad = holo2d_levels_16(&values[0], &out[0], n, top)
     return bad
