@@ -184,6 +184,20 @@ def test_scatter_equals_gather_weights_and_variance(cam, channels):
         assert np.abs(img - ref).max() <= 1e-5
 
 
+@pytest.mark.parametrize("cam", _GRIDS[::3])
+def test_an_rgb_render_is_its_three_gray_renders_to_the_bit(cam):
+    # RGB rows are interpolated four columns at a time from 16-byte loads (all rows but the
+    # image's last), gray ones one sample at a time: the same expressions, the same bits
+    rgb = _raw((96, 120, 3), seed=16)
+    ps = np.random.default_rng(17).uniform(2, 8, light_field(rgb[..., 0], cam).grid_shape)
+    for kw in ({}, {"lens_gain": (np.linspace(1.0, 0.2, 30), 0.25, 0.3)}):
+        whole = project_blend(light_field(rgb, cam), ps, pov=(0.5, -1.0), out_height=70, **kw)
+        for c in range(3):
+            gray = project_blend(light_field(np.ascontiguousarray(rgb[..., c]), cam), ps,
+                                 pov=(0.5, -1.0), out_height=70, **kw)
+            np.testing.assert_array_equal(whole[..., c], gray)
+
+
 def test_scatter_extreme_patch_sizes_and_output_sizes():
     lf = light_field(_raw((96, 120, 3), seed=9), Camera(pitch_x=12))
     for p, oh in [(0.4, 40), (11.9, 40), (25.0, 96), (3.0, 5), (3.0, 400)]:

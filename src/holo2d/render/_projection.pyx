@@ -232,16 +232,57 @@ cdef extern from *:
         }
     }
     /* Eq. 23-24 along x for one sensor row: h_c[t] = (1 - a[t]) row[x0[t]] + a[t] row[x1[t]]
-       (row: the image row, C channels per pixel). */
+       (row: the image row, C channels per pixel).  For RGB, four columns at a time: each
+       pixel's three floats come in one 16-byte load (the fourth float, the next pixel's,
+       is read and dropped, so the row must not be the image's last: wide = 0 there), four
+       such loads are transposed into R, G, B vectors and widened to double; the same
+       expressions as the scalar loop, element by element. */
+    typedef float holo2d_v4f __attribute__((vector_size(16)));
+    typedef double holo2d_v4d __attribute__((vector_size(32)));
+    typedef int holo2d_v4i __attribute__((vector_size(16)));
+    static inline holo2d_v4f holo2d_load4f(const float *p)
+    {
+        holo2d_v4f v;
+        memcpy(&v, p, sizeof v);
+        return v;
+    }
+    /* the R, G and B of four pixels (16-byte loads at 3 x[0..3] floats into row), widened */
+    static inline void holo2d_rgb4(const float *row, const Py_ssize_t *x, holo2d_v4d *r,
+                                   holo2d_v4d *g, holo2d_v4d *b)
+    {
+        const holo2d_v4f p0 = holo2d_load4f(row + 3 * x[0]), p1 = holo2d_load4f(row + 3 * x[1]);
+        const holo2d_v4f p2 = holo2d_load4f(row + 3 * x[2]), p3 = holo2d_load4f(row + 3 * x[3]);
+        const holo2d_v4i lo = {0, 4, 1, 5}, hi = {2, 6, 3, 7}, ab = {0, 1, 4, 5}, cd = {2, 3, 6, 7};
+        const holo2d_v4f rg01 = __builtin_shuffle(p0, p1, lo), rg23 = __builtin_shuffle(p2, p3, lo);
+        const holo2d_v4f bx01 = __builtin_shuffle(p0, p1, hi), bx23 = __builtin_shuffle(p2, p3, hi);
+        *r = __builtin_convertvector(__builtin_shuffle(rg01, rg23, ab), holo2d_v4d);
+        *g = __builtin_convertvector(__builtin_shuffle(rg01, rg23, cd), holo2d_v4d);
+        *b = __builtin_convertvector(__builtin_shuffle(bx01, bx23, ab), holo2d_v4d);
+    }
     HOLO2D_CLONES
     static void holo2d_interp_row(const float *restrict row, Py_ssize_t C,
                                   const Py_ssize_t *restrict x0, const Py_ssize_t *restrict x1,
                                   const double *restrict a, double *restrict h0,
-                                  double *restrict h1, double *restrict h2, Py_ssize_t n)
+                                  double *restrict h1, double *restrict h2, Py_ssize_t n,
+                                  int wide)
     {
-        Py_ssize_t t;
+        Py_ssize_t t = 0;
         if (C == 3) {
-            for (t = 0; t < n; t++) {
+            if (wide) {
+                for (; t + 4 <= n; t += 4) {
+                    holo2d_v4d pr, pg, pb, qr, qg, qb, at;
+                    holo2d_rgb4(row, x0 + t, &pr, &pg, &pb);
+                    holo2d_rgb4(row, x1 + t, &qr, &qg, &qb);
+                    memcpy(&at, a + t, sizeof at);
+                    const holo2d_v4d oa = 1 - at;
+                    const holo2d_v4d v0 = oa * pr + at * qr, v1 = oa * pg + at * qg;
+                    const holo2d_v4d v2 = oa * pb + at * qb;
+                    memcpy(h0 + t, &v0, sizeof v0);
+                    memcpy(h1 + t, &v1, sizeof v1);
+                    memcpy(h2 + t, &v2, sizeof v2);
+                }
+            }
+            for (; t < n; t++) {
                 const float *p = row + 3 * x0[t], *q = row + 3 * x1[t];
                 const double at = a[t];
                 h0[t] = (1 - at) * p[0] + at * q[0];
@@ -256,7 +297,7 @@ cdef extern from *:
     """
     void holo2d_interp_row(const float *row, Py_ssize_t C, const Py_ssize_t *x0,
                            const Py_ssize_t *x1, const double *a, double *h0, double *h1,
-                           double *h2, Py_ssize_t n) noexcept nogil
+                           double *h2, Py_ssize_t n, int wide) noexcept nogil
     void holo2d_choose_row(const double *acc, Py_ssize_t C, Py_ssize_t nl, Py_ssize_t wpad,
                            Py_ssize_t j0, Py_ssize_t j1, float *out) noexcept nogil
     void holo2d_row3(double *d0, double *d1, double *d2, double *ws, double *dvar,
@@ -297,7 +338,7 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
     cdef idx ymn, ymx, ul, ur, jl, jr, nw, jbase, s0, jo, h0, h1, x0, x1, y0, y1, gq
     cdef idx i_lo, i_hi, K_, KK
     cdef double p, cy, sig, sig2, dm2, dv, sy, dv2, fy, a, wy, b, ob, wgt, val, sq, v, g, sx
-    cdef double sy2, wt, m2
+    cdef double sy2, wt, m2, lim
     cdef idx jtlo = w, jthi = 0  # the output columns the band's sums were touched in
     cdef double *accr
     cdef double *hr
@@ -322,6 +363,7 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
             cy = centres[l, k, 1]
             sig = aperture * p
             sig2 = sig * sig
+            lim = cut * sig2  # r^2 / sigma^2 > cut as a product: no division per test
             ylo = bounds[2, l, k]
             yhi = bounds[3, l, k]
             dm2 = T.tdu2[o + m]
@@ -340,24 +382,24 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
                 if sy < -half_y or sy > half_y:
                     continue
                 dv2 = dv * dv
-                if (dm2 + dv2) / sig2 > cut:
+                if dm2 + dv2 > lim:
                     continue
                 # along the row r2 = (du^2 + dv^2) / sigma^2 falls up to column m and rises
                 # after it, so the columns with r2 <= 9 are one run around m: move its ends
                 # from the previous row's
-                if (T.tdu2[o + jl] + dv2) / sig2 > cut:
+                if T.tdu2[o + jl] + dv2 > lim:
                     jl += 1
-                    while (T.tdu2[o + jl] + dv2) / sig2 > cut:
+                    while T.tdu2[o + jl] + dv2 > lim:
                         jl += 1
                 else:
-                    while jl > first and not (T.tdu2[o + jl - 1] + dv2) / sig2 > cut:
+                    while jl > first and not T.tdu2[o + jl - 1] + dv2 > lim:
                         jl -= 1
-                if (T.tdu2[o + jr] + dv2) / sig2 > cut:
+                if T.tdu2[o + jr] + dv2 > lim:
                     jr -= 1
-                    while (T.tdu2[o + jr] + dv2) / sig2 > cut:
+                    while T.tdu2[o + jr] + dv2 > lim:
                         jr -= 1
                 else:
-                    while jr < last and not (T.tdu2[o + jr + 1] + dv2) / sig2 > cut:
+                    while jr < last and not T.tdu2[o + jr + 1] + dv2 > lim:
                         jr += 1
                 fy = cy + sy - 0.5
                 y0 = <idx>floor(fy)
@@ -386,7 +428,7 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
                     hr = S.hrow + yy * maxw
                     holo2d_interp_row(&image[y, 0, 0], C, T.tx0 + o + ul, T.tx1 + o + ul,
                                       T.ta + o + ul, hr, hr + maxrows * maxw,
-                                      hr + 2 * maxrows * maxw, nw)
+                                      hr + 2 * maxrows * maxw, nw, y + 1 < H)
                     continue
                 for t in range(nw):
                     q = o + ul + t
@@ -638,7 +680,7 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
                     sx = pov_x + du
                     T.tsx[o + t] = sx
                     # outside the cell, or beyond 3 sigma whatever dv: never used
-                    if sx < -half_x or sx > half_x or du2 / sig2 > cut:
+                    if sx < -half_x or sx > half_x or du2 > cut * sig2:
                         continue
                     if first < 0:
                         first = t
