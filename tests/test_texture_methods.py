@@ -198,6 +198,23 @@ def test_an_rgb_render_is_its_three_gray_renders_to_the_bit(cam):
             np.testing.assert_array_equal(whole[..., c], gray)
 
 
+def test_the_kernel_clips_as_numpy_does():
+    from holo2d.render.projection import project_blend_edges
+    # a bright raw under a strong lens-gain correction: many pixels over full scale
+    raw = np.clip(_raw((96, 120, 3), seed=18) + 0.6, 0, 1).astype(np.float32)
+    raw[40:50, 30:70] = np.nan   # NaN stays NaN, as numpy.clip leaves it
+    lf = light_field(raw, Camera(pitch_x=12, grid="hex"))
+    rng = np.random.default_rng(19)
+    ps = rng.uniform(2, 8, lf.grid_shape)
+    edge = rng.random(lf.grid_shape) < 0.4
+    kw = dict(out_height=80, lens_gain=(np.linspace(1.0, 0.3, 30), 0.25, 0.3))
+    for render in (lambda **k: project_blend(lf, ps, **kw, **k),
+                   lambda **k: project_blend_edges(lf, ps, ps - 1, ps + 1, edge, **kw, **k)):
+        free = render()
+        assert np.nanmax(free) > 1.05 and np.isnan(free).any()
+        np.testing.assert_array_equal(render(clip=True), np.clip(free, 0.0, 1.0))
+
+
 def test_scatter_extreme_patch_sizes_and_output_sizes():
     lf = light_field(_raw((96, 120, 3), seed=9), Camera(pitch_x=12))
     for p, oh in [(0.4, 40), (11.9, 40), (25.0, 96), (3.0, 5), (3.0, 400)]:

@@ -231,6 +231,16 @@ cdef extern from *:
             }
         }
     }
+    /* p[t] clamped to [0, 1], as numpy.clip does it (NaN stays NaN) */
+    HOLO2D_CLONES HOLO2D_SELECTS
+    static void holo2d_clamp01(float *restrict p, Py_ssize_t n)
+    {
+        Py_ssize_t t;
+        for (t = 0; t < n; t++) {
+            const float v = p[t] < 0.0f ? 0.0f : p[t];
+            p[t] = v > 1.0f ? 1.0f : v;
+        }
+    }
     /* Eq. 23-24 along x for one sensor row: h_c[t] = (1 - a[t]) row[x0[t]] + a[t] row[x1[t]]
        (row: the image row, C channels per pixel).  For RGB, four columns at a time: each
        pixel's three floats come in one 16-byte load (the fourth float, the next pixel's,
@@ -298,6 +308,7 @@ cdef extern from *:
     void holo2d_interp_row(const float *row, Py_ssize_t C, const Py_ssize_t *x0,
                            const Py_ssize_t *x1, const double *a, double *h0, double *h1,
                            double *h2, Py_ssize_t n, int wide) noexcept nogil
+    void holo2d_clamp01(float *p, Py_ssize_t n) noexcept nogil
     void holo2d_choose_row(const double *acc, Py_ssize_t C, Py_ssize_t nl, Py_ssize_t wpad,
                            Py_ssize_t j0, Py_ssize_t j1, float *out) noexcept nogil
     void holo2d_row3(double *d0, double *d1, double *d2, double *ws, double *dvar,
@@ -322,7 +333,7 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
                       idx nacc, idx wpad, idx maxrows, idx maxw, float[:, :, ::1] out,
                       float[:, ::1] wsum, float[:, ::1] var, bint want_var,
                       const double[::1] gain, double gain_step, double gain_min,
-                      double cut) noexcept nogil:
+                      double cut, bint clip) noexcept nogil:
     """Output rows ``r0 <= i < r1``; ``S.acc`` is zero on entry and is left zero.
 
     Layer ``z`` of the micro-images (``ps[z]``, ...) adds to its own set of
@@ -508,10 +519,23 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
         return
     if P == 3:
         _choose_band(r0, r1, S.acc, nl, wpad, jtlo, jthi, C, out)
-        return
+    else:
+        _normalise_band(r0, r1, S.acc, nacc, wpad, jtlo, jthi, C, out, wsum, var, want_var)
+    if clip:  # the band's pixels to [0, 1] while they are in cache
+        for ii in range(r1 - r0):
+            holo2d_clamp01(&out[r0 + ii, jtlo, 0], (jthi - jtlo) * C)
+
+
+cdef void _normalise_band(idx r0, idx r1, double *acc, idx nacc, idx wpad, idx jtlo, idx jthi,
+                          idx C, float[:, :, ::1] out, float[:, ::1] wsum, float[:, ::1] var,
+                          bint want_var) noexcept nogil:
+    """Eq. 27-28 from a band's sums (and the variance, with ``want_var``); the sums left zero."""
+    cdef idx ii, i, j, c
+    cdef double wt, m2, v
+    cdef double *accr
     for ii in range(r1 - r0):  # Eq. 27-28, and the columns used back to zero
         i = r0 + ii
-        accr = S.acc + ii * nacc * wpad
+        accr = acc + ii * nacc * wpad
         for j in range(jtlo, jthi):
             wt = accr[C * wpad + j]
             if not wt > 0:
@@ -607,7 +631,8 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
                   const long long[:, :, ::1] xoff, const long long[:, :, ::1] ncand,
                   const long long[:, :, ::1] ic0, const long long[:, :, ::1] ic1, int band_h,
                   int nworkers, float[:, :, ::1] out, float[:, ::1] wsum, float[:, ::1] var,
-                  const double[::1] gain, double gain_step, double gain_min, double truncate):
+                  const double[::1] gain, double gain_step, double gain_min, double truncate,
+                  bint clip=False):
     """Render ``out`` (h', w', C), ``wsum`` and, if ``var`` is not empty, ``var`` (Eq. 19-28).
 
     The three must be zero on entry (pixels no sample reaches are left as they are).
@@ -619,7 +644,8 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
     number of candidate columns of each micro-image of a layer (``xoff``:
     their offsets in the tables; 0 candidates leave it out of the layer);
     ``ic0``/``ic1``: its first and last candidate output rows; ``band_h``
-    output rows per band; ``nworkers`` threads.
+    output rows per band; ``nworkers`` threads; ``clip``: ``out`` clamped to
+    [0, 1] as :func:`numpy.clip` does, band by band.
     """
     cdef idx C = image.shape[2], P = ps.shape[0], L = ps.shape[1], K = ps.shape[2]
     cdef idx h = ys.shape[0], z, zk
@@ -745,7 +771,7 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
                         ps, ys, mu_y, half_y, pov_y, sign, aperture, jc0, xoff, ncand,
                         ic0, ic1, lrow0, lrow1, T, vfirst, vlast, vmin, SS[threadid()], nacc,
                         wpad, maxrows, maxw, out, wsum, var, want_var, gain, gain_step,
-                        gain_min, cut)
+                        gain_min, cut, clip)
     finally:
         if SS != NULL:
             for wk in range(nwork):

@@ -160,7 +160,8 @@ def _gain_by_r2(table, step, gmin):
 
 
 def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=False,
-            lens_gain=None, include=None, rows=None, truncate=_TRUNCATE, choice=None):
+            lens_gain=None, include=None, rows=None, truncate=_TRUNCATE, choice=None,
+            clip=False):
     """Run a kernel on checked inputs; ``(out (h', w', C), wsum, var)``.
 
     ``choice = (lo, hi, on_edge)`` (scatter only) renders RPBe's depth-edge
@@ -175,6 +176,7 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
     benchmark baseline on ``ps`` alone (``ps_pix`` of shape ``(0, 0)``).
     ``rows = (r0, r1)`` (scatter only): output rows ``r0 <= i < r1`` of the
     ``shape`` render, the same numbers as those rows of the whole one.
+    ``clip``: ``out`` clamped to [0, 1] (by the scatter kernel, band by band).
     """
     xs, ys = output_grid(lf, shape)
     r0, r1 = (0, shape[0]) if rows is None else rows
@@ -203,6 +205,8 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
         from holo2d.render._gather import blend_gather  # numba: compiled on first use
         blend_gather(image, centres, bounds, ps, ps_pix, xs, ys, origin, Ainv, mu_x, mu_y,
                      half_x, half_y, ox, oy, sign, aperture, reach_k, reach_l, out, wsum, var)
+        if clip:
+            np.clip(out, 0.0, 1.0, out=out)
         return out, wsum, var
     ex0, ey0, ex1, ey1 = lf.extent
     if choice is None:
@@ -248,7 +252,8 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
                                   half_x, half_y, ox, oy, sign, aperture, s_jc0, xoff, s_ncand,
                                   s_ic0, s_ic1, band_h, 1 if small else threads.num_threads(),
                                   out[i0:i1], wsum[i0:i1] if wsum.size else wsum,
-                                  var[i0:i1] if var.size else var, gain, step, gmin, truncate)
+                                  var[i0:i1] if var.size else var, gain, step, gmin, truncate,
+                                  clip)
     return out, wsum, var
 
 
@@ -283,7 +288,7 @@ def _checked_mask(lf, mask, name):
 def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
                   aperture: float = 1.0, return_weights: bool = False,
                   pixel_patch_size=None, return_variance: bool = False, lens_gain=None,
-                  micro_images=None, rows=None, truncate: float = _TRUNCATE):
+                  micro_images=None, rows=None, truncate: float = _TRUNCATE, clip: bool = False):
     """Render the X plane by integral projection and Gaussian blending.
 
     Implements thesis Eq. 19-28 (with SPEC §3's reading of Eq. 19-20).
@@ -335,6 +340,10 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         Samples farther than ``truncate * sigma`` from the patch centre get no
         weight (default 3: below 1.1 % of the weight sum is left out).  One
         patch size per micro-image only.
+    clip : bool
+        Clamp the image to [0, 1] (as :func:`numpy.clip`), in the kernel
+        while each band is in cache: a lens-gain correction may lift a sample
+        above full scale.
 
     Returns
     -------
@@ -373,7 +382,7 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         micro_images = _checked_mask(lf, micro_images, "micro_images")
     out, wsum, var = _render(lf, ps, ps_pix, pov, shape, aperture, return_variance,
                              gather=pixel_patch_size is not None, lens_gain=lens_gain,
-                             include=micro_images, rows=rows, truncate=truncate)
+                             include=micro_images, rows=rows, truncate=truncate, clip=clip)
     result = out[..., 0] if lf.image.ndim == 2 else out
     if not (return_weights or return_variance):
         return result
@@ -383,7 +392,7 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
 
 def project_blend_edges(lf: LightField, patch_size, lo, hi, on_edge, pov=(0.0, 0.0),
                         out_height=None, aperture: float = 1.0, lens_gain=None, rows=None,
-                        truncate: float = _TRUNCATE):
+                        truncate: float = _TRUNCATE, clip: bool = False):
     """Blend with a per-pixel depth choice at depth edges, in one pass (docs/rpbe.md R6).
 
     The micro-images off ``on_edge`` are blended at ``patch_size``, those on
@@ -399,7 +408,7 @@ def project_blend_edges(lf: LightField, patch_size, lo, hi, on_edge, pov=(0.0, 0
 
     Parameters
     ----------
-    lf, patch_size, pov, out_height, aperture, lens_gain, rows, truncate
+    lf, patch_size, pov, out_height, aperture, lens_gain, rows, truncate, clip
         As :func:`project_blend` (one patch size per micro-image).
     lo, hi : (L, K) arrays
         The two patch sizes of the depth-edge micro-images.
@@ -425,5 +434,5 @@ def project_blend_edges(lf: LightField, patch_size, lo, hi, on_edge, pov=(0.0, 0
     ps, lo, hi = (_patch_array(lf, a) for a in (patch_size, lo, hi))
     on_edge = _checked_mask(lf, on_edge, "on_edge")
     out, _, _ = _render(lf, ps, None, pov, shape, aperture, True, lens_gain=lens_gain,
-                        rows=rows, truncate=truncate, choice=(lo, hi, on_edge))
+                        rows=rows, truncate=truncate, choice=(lo, hi, on_edge), clip=clip)
     return out[..., 0] if lf.image.ndim == 2 else out

@@ -343,16 +343,16 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
             gain = None
     lo, hi, on_edge = edge_patch_maps(ps, edge) if edges else (ps, ps, np.zeros(ps.shape, bool))
 
+    # clip: the lens-gain correction (R4) may lift a sample a hair above full scale
     if not on_edge.any():
         image = project_blend(lf, ps, pov=pov, out_height=out_height, aperture=spread,
-                              lens_gain=gain, truncate=truncate)
+                              lens_gain=gain, truncate=truncate, clip=True)
     else:
         # the micro-images off the edges once, those on them at both sizes, each in
         # its own sums, and the choice per pixel, in one pass of the kernel
         image = project_blend_edges(lf, ps, lo, hi, on_edge, pov=pov, out_height=out_height,
-                                    aperture=spread, lens_gain=gain, truncate=truncate)
-    # the lens-gain correction (R4) may lift a sample a hair above full scale
-    np.clip(image, 0.0, 1.0, out=image)
+                                    aperture=spread, lens_gain=gain, truncate=truncate,
+                                    clip=True)
     if not return_intermediates:
         return image
     return RpbeResult(image, ps, q, conf, reliable, on_edge, pov)
