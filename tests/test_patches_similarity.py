@@ -226,6 +226,30 @@ def test_compiled_kernel_matches_reference(cam, pov, sizes):
     np.testing.assert_allclose(a, b, atol=2e-5, equal_nan=True)
 
 
+def test_the_grid_geometry_kept_between_frames_is_that_grid_s(monkeypatch):
+    # a video's frames share their grid's geometry (kept by similarity_map); frames of other
+    # grids, PoVs or sizes alternating with them get their own
+    from holo2d.patches import similarity as S
+    raw = _rng(8).random((180, 200, 3)).astype(np.float32)
+    cases = [(Camera(pitch_x=30), (0, 0)), (Camera(pitch_x=29.5, grid="hex"), (0, 0)),
+             (Camera(pitch_x=30), (2, -1)), (Camera(pitch_x=30, offset_x=16.0), (0, 0))]
+    fresh = []
+    for cam, pov in cases:   # each with nothing kept
+        monkeypatch.setattr(S, "_GEOMETRY", {})
+        fresh.append(similarity_map(light_field(raw, cam), pov=pov))
+    assert len({f.shape for f in fresh}) > 1 or not all(
+        np.array_equal(fresh[0], f, equal_nan=True) for f in fresh[1:])
+    monkeypatch.setattr(S, "_GEOMETRY", {})
+    for rep in range(2):
+        for (cam, pov), sim in zip(cases[::-1] if rep else cases, fresh[::-1] if rep else fresh):
+            np.testing.assert_array_equal(similarity_map(light_field(raw, cam), pov=pov), sim)
+    assert len(S._GEOMETRY) == 4
+    kept = next(iter(S._GEOMETRY.values()))
+    assert not any(a.flags.writeable for a in kept if isinstance(a, np.ndarray))
+    similarity_map(light_field(raw, Camera(pitch_x=31)))   # a fifth grid: the oldest goes
+    assert len(S._GEOMETRY) == 4
+
+
 def test_template_sizes_option():
     lf = light_field(_rng(7).random((120, 120)).astype(np.float32), Camera(pitch_x=40))
     assert similarity_map(lf, template_sizes=(5, 9)).shape[:3] == (3, 3, 8)

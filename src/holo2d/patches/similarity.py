@@ -405,20 +405,46 @@ def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> np.nd
     >>> similarity_map(lf).shape
     (5, 5, 16, 15)
     """
-    geo = lookup_geometry(lf, pov, template_sizes)
     data = lf.data if lf.data.ndim == 5 else lf.data[..., None]
     if data.dtype != np.float32:
         data = data.astype(np.float32)
     weights = _luma_weights(data.shape[-1])
-    nbr = neighbours(lf)
+    geometry = _kernel_geometry(lf, pov, template_sizes)
     L, K = lf.grid_shape
-    out = np.empty((L, K) + geo.valid.shape, np.float32)
-    c = np.ascontiguousarray
+    out = np.empty((L, K) + geometry[4].shape, np.float32)
     # the kernel reads any strided 4D view (an aligned grid's view of the raw, uncopied)
-    _similarity.similarity(data, c(weights, np.float64), c(nbr, np.int32),
-                           c(geo.template, np.int64), c(geo.shift_int, np.int64),
-                           c(geo.shift_frac, np.float64), c(geo.valid).view(np.uint8),
-                           len(geo.sizes), c(geo.search_box, np.int64),
-                           c(geo.template_box, np.int64), c(geo.line_axis, np.int64),
-                           c(geo.line_dir, np.int64), FLAT_STD ** 2, out)
+    _similarity.similarity(data, np.ascontiguousarray(weights, np.float64), *geometry,
+                           FLAT_STD ** 2, out)
     return out
+
+
+#: the kernel's geometry arguments of the last few grids (a video's frames share one)
+_GEOMETRY: dict = {}
+
+
+def _kernel_geometry(lf: LightField, pov, template_sizes) -> tuple:
+    """:func:`neighbours` and :func:`lookup_geometry` as the compiled kernel takes them.
+
+    They depend on the grid, the PoV and the template sizes only, so the
+    frames of a sequence share them: kept for the last few grids (the
+    default template sizes only), read-only.
+    """
+    key = None
+    if template_sizes is None:
+        key = (lf.camera, lf.samples, lf.centres.tobytes(), tuple(float(p) for p in pov))
+        if key in _GEOMETRY:
+            return _GEOMETRY[key]
+    geo = lookup_geometry(lf, pov, template_sizes)
+    c = np.ascontiguousarray
+    args = (c(neighbours(lf), np.int32), c(geo.template, np.int64), c(geo.shift_int, np.int64),
+            c(geo.shift_frac, np.float64), c(geo.valid).view(np.uint8), len(geo.sizes),
+            c(geo.search_box, np.int64), c(geo.template_box, np.int64),
+            c(geo.line_axis, np.int64), c(geo.line_dir, np.int64))
+    for a in args:
+        if isinstance(a, np.ndarray):
+            a.flags.writeable = False
+    if key is not None:
+        while len(_GEOMETRY) >= 4:
+            _GEOMETRY.pop(next(iter(_GEOMETRY)))
+        _GEOMETRY[key] = args
+    return args
