@@ -349,7 +349,7 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
     cdef idx ymn, ymx, ul, ur, jl, jr, nw, jbase, s0, jo, h0, h1, x0, x1, y0, y1, gq
     cdef idx i_lo, i_hi, K_, KK
     cdef double p, cy, sig, sig2, dm2, dv, sy, dv2, fy, a, wy, b, ob, wgt, val, sq, v, g, sx
-    cdef double sy2, wt, m2, lim
+    cdef double sy2, wt, m2
     cdef idx jtlo = w, jthi = 0  # the output columns the band's sums were touched in
     cdef double *accr
     cdef double *hr
@@ -374,7 +374,6 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
             cy = centres[l, k, 1]
             sig = aperture * p
             sig2 = sig * sig
-            lim = cut * sig2  # r^2 / sigma^2 > cut as a product: no division per test
             ylo = bounds[2, l, k]
             yhi = bounds[3, l, k]
             dm2 = T.tdu2[o + m]
@@ -393,24 +392,24 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
                 if sy < -half_y or sy > half_y:
                     continue
                 dv2 = dv * dv
-                if dm2 + dv2 > lim:
+                if (dm2 + dv2) / sig2 > cut:
                     continue
                 # along the row r2 = (du^2 + dv^2) / sigma^2 falls up to column m and rises
                 # after it, so the columns with r2 <= 9 are one run around m: move its ends
                 # from the previous row's
-                if T.tdu2[o + jl] + dv2 > lim:
+                if (T.tdu2[o + jl] + dv2) / sig2 > cut:
                     jl += 1
-                    while T.tdu2[o + jl] + dv2 > lim:
+                    while (T.tdu2[o + jl] + dv2) / sig2 > cut:
                         jl += 1
                 else:
-                    while jl > first and not T.tdu2[o + jl - 1] + dv2 > lim:
+                    while jl > first and not (T.tdu2[o + jl - 1] + dv2) / sig2 > cut:
                         jl -= 1
-                if T.tdu2[o + jr] + dv2 > lim:
+                if (T.tdu2[o + jr] + dv2) / sig2 > cut:
                     jr -= 1
-                    while T.tdu2[o + jr] + dv2 > lim:
+                    while (T.tdu2[o + jr] + dv2) / sig2 > cut:
                         jr -= 1
                 else:
-                    while jr < last and not T.tdu2[o + jr + 1] + dv2 > lim:
+                    while jr < last and not (T.tdu2[o + jr + 1] + dv2) / sig2 > cut:
                         jr += 1
                 fy = cy + sy - 0.5
                 y0 = <idx>floor(fy)
@@ -706,7 +705,7 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
                     sx = pov_x + du
                     T.tsx[o + t] = sx
                     # outside the cell, or beyond 3 sigma whatever dv: never used
-                    if sx < -half_x or sx > half_x or du2 > cut * sig2:
+                    if sx < -half_x or sx > half_x or du2 / sig2 > cut:
                         continue
                     if first < 0:
                         first = t
