@@ -17,6 +17,8 @@ frame size of thesis Table 5.6), the textured slanted surface of
   frames in one fresh process; per frame = (total - first frame's start-up)
   / N is not separable from outside, so the process reports its own timings:
   the whole run, and the steady per-frame time after the first frame.
+  ``--repeat`` such processes: each one's steady time, and the median run in
+  full (issue 17's figure is a median).
 * ``serial loop``: in that same process, the same frames extracted by the
   plain loop read -> prepare -> render -> write (no prefetch, no writer
   thread): the baseline for :func:`holo2d.sequence.extract_sequence`'s
@@ -124,15 +126,23 @@ def main(argv):
         (tmp / "floor.py").write_text(FLOOR)
         _timed([sys.executable, str(tmp / "floor.py")])              # fill its cache
         floor = [float(_timed([sys.executable, str(tmp / "floor.py")])[1]) for _ in range(repeat)]
-        out = tmp / "out"
-        out.mkdir()
-        _, stdout = _timed([sys.executable, "-c", CHILD, str(frames), str(out), str(tmp / "cam.toml")])
-        seq = json.loads(stdout.strip().splitlines()[-1])
+        seqs = []
+        for r in range(repeat):   # the issue's figure is a median of runs: one process each
+            out = tmp / f"out{r}"
+            out.mkdir()
+            _, stdout = _timed([sys.executable, "-c", CHILD, str(frames), str(out),
+                                str(tmp / "cam.toml")])
+            seqs.append(json.loads(stdout.strip().splitlines()[-1]))
+        steady = [s["steady_s"] for s in seqs]
+        seq = seqs[int(np.argsort(steady)[len(steady) // 2])]   # the median run
     print(f"command, 1 frame (fresh process, all included): median {np.median(cmd):.3f} s, "
           f"min {min(cmd):.3f} s over {repeat}")
     print(f"floor: numpy + numba import + first cached call: median {np.median(floor):.3f} s, "
           f"min {min(floor):.3f} s")
-    print(f"sequence of {seq['frames']} frames (one process): whole {seq['whole_s']:.2f} s, "
+    print(f"sequence of {seq['frames']} frames, {repeat} processes: steady s/frame (pipelined) "
+          f"{', '.join(f'{s:.3f}' for s in steady)}")
+    print(f"sequence of {seq['frames']} frames (one process, the median run): whole "
+          f"{seq['whole_s']:.2f} s, "
           f"steady {seq['steady_s']:.3f} s/frame (pipelined); serial loop in the same process "
           f"{seq['serial_s']:.3f} s/frame (cpu {seq['serial_cpu_s']:.3f} s); "
           f"ratio {seq['serial_s'] / seq['steady_s']:.2f}x; same bytes: {seq['same_bytes']}")
