@@ -432,8 +432,11 @@ def _kernel_geometry(lf: LightField, pov, template_sizes) -> tuple:
     key = None
     if template_sizes is None:
         key = (lf.camera, lf.samples, lf.centres.tobytes(), tuple(float(p) for p in pov))
-        if key in _GEOMETRY:
-            return _GEOMETRY[key]
+        try:
+            if key in _GEOMETRY:
+                return _GEOMETRY[key]
+        except TypeError:   # a camera with unhashable fields: computed every time
+            key = None
     geo = lookup_geometry(lf, pov, template_sizes)
     c = np.ascontiguousarray
     args = (c(neighbours(lf), np.int32), c(geo.template, np.int64), c(geo.shift_int, np.int64),
