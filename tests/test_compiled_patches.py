@@ -94,18 +94,20 @@ def _mean_loop(series, keep):
     return total / count if count else math.nan
 
 
-def _random_sim(dtype, seed=4):
+def _random_sim(dtype, seed=4, shape=(3, 5, 6, 9)):
     rng = _rng(seed)
-    sim = rng.uniform(-1, 1, (3, 5, 6, 9))
+    sim = rng.uniform(-1, 1, shape)
     sim[rng.random(sim.shape) < 0.3] = np.nan
     sim[0, 0] = np.nan                                          # no valid series at all
     sim[0, 1, :, 1] = 0.25                                      # ties
     return sim.astype(dtype)
 
 
-@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.float16, ">f4"])
-def test_disparity_kernels_against_loops(dtype):
-    sim = _random_sim(dtype)
+@pytest.mark.parametrize("dtype, shape", [(np.float32, (3, 5, 6, 9)), (np.float64, (3, 5, 6, 9)),
+                                          (np.float16, (3, 5, 6, 9)), (">f4", (3, 5, 6, 9)),
+                                          (np.float32, (2, 2, 70, 90))])   # big micro-images
+def test_disparity_kernels_against_loops(dtype, shape):
+    sim = _random_sim(dtype, shape=shape)
     flat = sim.reshape(-1, sim.shape[-2], sim.shape[-1])
     bad = inconsistent_series(sim)
     assert bad.dtype == bool and bad.shape == sim.shape[:-1]

@@ -107,14 +107,10 @@ def estimator(sim: np.ndarray, drop_inconsistent: bool = True) -> np.ndarray:
         sim = sim.astype(np.float64)
     *lead, R, Q = sim.shape
     flat = _compiled_dtype(sim.reshape(-1, R, Q))
-    if drop_inconsistent:
-        keep = ~inconsistent_series(flat)
-        # micro-images with no consistent series fall back to all valid ones
-        keep |= ~keep.any(axis=-1, keepdims=True)
-    else:
-        keep = np.ones(flat.shape[:2], bool)
     out = np.empty((flat.shape[0], Q), np.float64)
-    _disparity.mean(flat, np.ascontiguousarray(keep).view(np.uint8), out)
+    # the consistency test and the mean in one pass; micro-images with no consistent
+    # series fall back to all valid ones
+    _disparity.estimate(flat, drop_inconsistent, out)
     return out.reshape(tuple(lead) + (Q,))
 
 
