@@ -410,8 +410,9 @@ def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> np.nd
         data = data.astype(np.float32)
     weights = _luma_weights(data.shape[-1])
     geometry = _kernel_geometry(lf, pov, template_sizes)
+    valid = geometry[4]   # (R, Q): one series of Q lookups per template and neighbour
     L, K = lf.grid_shape
-    out = np.empty((L, K) + geometry[4].shape, np.float32)
+    out = np.empty((L, K) + valid.shape, np.float32)
     # the kernel reads any strided 4D view (an aligned grid's view of the raw, uncopied)
     _similarity.similarity(data, np.ascontiguousarray(weights, np.float64), *geometry,
                            FLAT_STD ** 2, out)
@@ -423,7 +424,9 @@ _GEOMETRY: dict = {}
 
 
 def _kernel_geometry(lf: LightField, pov, template_sizes) -> tuple:
-    """:func:`neighbours` and :func:`lookup_geometry` as the compiled kernel takes them.
+    """:func:`neighbours` and :func:`lookup_geometry` as the compiled kernel takes them:
+    ``(nbr, template, shift_int, shift_frac, valid, n_sizes, search_box, template_box,
+    line_axis, line_dir)``.
 
     They depend on the grid, the PoV and the template sizes only, so the
     frames of a sequence share them: kept for the last few grids (the
