@@ -76,6 +76,41 @@ def test_similarity_map_same_bytes_for_any_thread_count():
     assert len(one) == 6 and one == three
 
 
+
+_COUNT_SCRIPT = """
+import os, numpy as np
+from holo2d import threads
+from holo2d.aperture import mean_micro_image
+from holo2d.camera import Camera, light_field
+from holo2d.patches import similarity_map
+def count():
+    return len(os.listdir("/proc/self/task"))
+img = np.random.default_rng(2).random((200, 220, 3)).astype(np.float32)
+before = count()
+threads.set_num_threads(1)
+lf = light_field(img, Camera(pitch_x=19.5, rotation=2.0))   # resampled 4D view
+similarity_map(lf), mean_micro_image(lf)
+one = count()
+threads.set_num_threads(2)
+similarity_map(lf)
+print(before, one, count())
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="counts threads in /proc")
+def test_kernels_take_the_thread_count_of_holo2d_threads():
+    """The similarity, the resampled 4D view and the mean micro-image's row sums run on
+    holo2d.threads' count (a batch worker's ``limited(1)``), not OpenMP's default: on one,
+    no OpenMP worker thread is started; on two, one is."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OMP_NUM_THREADS", "HOLO2D_NUM_THREADS")}
+    env["OPENBLAS_NUM_THREADS"] = "1"
+    res = subprocess.run([sys.executable, "-c", _COUNT_SCRIPT], env=env, capture_output=True,
+                         text=True, check=True)
+    before, one, two = (int(v) for v in res.stdout.split())
+    assert one == before and two == before + 1
+
+
 # ------------------------------------------------------- §4.2.2.1 / Eq. 16, compiled
 def _inconsistent_loop(series):
     vals = [(q, float(v)) for q, v in enumerate(series) if not math.isnan(v)]

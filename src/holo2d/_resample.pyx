@@ -15,14 +15,16 @@ cdef inline Py_ssize_t _clamp(Py_ssize_t v, Py_ssize_t lo, Py_ssize_t hi) noexce
 
 def samples(const float[:, :, ::1] image, const double[:, :, ::1] centres,
             const long long[:, :, ::1] bounds, const double[::1] du, const double[::1] dv,
-            float[:, :, :, :, ::1] out):
-    """Fill ``out[l, k, v, u, c]`` with the bilinear sample at ``c_kl + (du[u], dv[v])``."""
+            float[:, :, :, :, ::1] out, int nworkers=1):
+    """Fill ``out[l, k, v, u, c]`` with the bilinear sample at ``c_kl + (du[u], dv[v])``,
+    on ``nworkers`` threads."""
     cdef Py_ssize_t L = centres.shape[0], K = centres.shape[1], C = image.shape[2]
     cdef Py_ssize_t V = dv.shape[0], U = du.shape[0]
     cdef Py_ssize_t lk, l, k, v, u, c, x0, x1, y0, y1, xlo, xhi, ylo, yhi
     cdef double fx, fy
     cdef float ax, ay, top, bottom
-    for lk in prange(L * K, nogil=True, schedule="dynamic", chunksize=16):
+    for lk in prange(L * K, nogil=True, num_threads=max(1, nworkers), schedule="dynamic",
+                     chunksize=16):
         l = lk // K
         k = lk % K
         xlo = bounds[0, l, k]
@@ -63,15 +65,16 @@ cdef extern from *:
     void holo2d_add_row(double *o, const float *row, Py_ssize_t n) noexcept nogil
 
 
-def row_sums(const float[:, :, :, :, :] data, double[:, :, :, ::1] out):
+def row_sums(const float[:, :, :, :, :] data, double[:, :, :, ::1] out, int nworkers=1):
     """``out[l, v, u, c] = sum_k data[l, k, v, u, c]`` in float64, ``k`` in order, a row of
-    micro-images per task (the numbers do not depend on the thread count)."""
+    micro-images per task on ``nworkers`` threads (the numbers do not depend on their
+    count)."""
     cdef Py_ssize_t L = data.shape[0], K = data.shape[1], V = data.shape[2]
     cdef Py_ssize_t U = data.shape[3], C = data.shape[4], l, k, v, u, c
     # a micro-image row's samples lie side by side in the image (the usual 4D view)
     cdef Py_ssize_t f = sizeof(float)
     cdef bint packed = (C == 1 or data.strides[4] == f) and data.strides[3] == C * f
-    for l in prange(L, nogil=True, schedule="dynamic"):
+    for l in prange(L, nogil=True, num_threads=max(1, nworkers), schedule="dynamic"):
         for v in range(V):
             for u in range(U):
                 for c in range(C):

@@ -44,12 +44,12 @@ def mean_micro_image(lf: LightField) -> np.ndarray:
     """
     # over the micro-images first (float64 sums, a row of micro-images per thread in the
     # compiled core), then the channels: no full-size luminance copy of the 4D view
-    from holo2d import _resample
+    from holo2d import _resample, threads
 
     data = lf.data if lf.data.ndim == 5 else lf.data[..., None]
     L, K, V, U, C = data.shape
     rows = np.empty((L, V, U, C))
-    _resample.row_sums(data, rows)
+    _resample.row_sums(data, rows, threads.num_threads())
     mean = rows.sum(axis=0) / (L * K)
     return mean.mean(axis=-1) if lf.data.ndim == 5 else mean[..., 0]
 

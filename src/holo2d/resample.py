@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from holo2d import _resample
+from holo2d import _resample, threads
 
 __all__ = ["micro_image_samples"]
 
@@ -38,5 +38,5 @@ def micro_image_samples(image: np.ndarray, centres: np.ndarray, bounds: np.ndarr
     dv = np.ascontiguousarray(dv, np.float64)
     out = np.empty((L, K, dv.size, du.size, img.shape[2]), np.float32)
     _resample.samples(img, np.ascontiguousarray(centres, np.float64),
-                      np.ascontiguousarray(bounds, np.int64), du, dv, out)
+                      np.ascontiguousarray(bounds, np.int64), du, dv, out, threads.num_threads())
     return out[..., 0] if gray else out

@@ -384,13 +384,13 @@ def similarity(const float[:, :, :, :, :] data, const double[::1] weights,
                const unsigned char[:, ::1] valid, Py_ssize_t n_sizes,
                const long long[:, ::1] search_box, const long long[::1] template_box,
                const long long[::1] line_axis, const long long[::1] line_dir, double flat_var,
-               float[:, :, :, ::1] out):
+               float[:, :, :, ::1] out, int nworkers=1):
     """Fill ``out[l, k, r, q]`` with ``Sim(k, l, r, q)`` (thesis Eq. 12) of every micro-image.
 
     The arguments are :class:`holo2d.patches.similarity.LookupGeometry`'s
     arrays (``valid`` as uint8), the ``(L, K, V, U, C)`` float32 data, the
     luma weights and the neighbour indices of
-    :func:`holo2d.patches.similarity.neighbours`.
+    :func:`holo2d.patches.similarity.neighbours`; ``nworkers`` threads.
     """
     cdef Py_ssize_t L = data.shape[0], K = data.shape[1], R = valid.shape[0], Q = valid.shape[1]
     cdef Py_ssize_t pmax = 0, side = 1, r, a, d, s, z, q, chunk, n_chunks
@@ -421,7 +421,8 @@ def similarity(const float[:, :, :, :, :] data, const double[::1] weights,
             qreach[a, s] = max(qreach[a, s], qreach[a, s + 1])
     # scratch buffers are allocated once per chunk of micro-images (not per micro-image)
     n_chunks = min(L * K, 256)
-    for chunk in prange(n_chunks, nogil=True, schedule="dynamic"):  # to whichever thread is free
+    # each chunk to whichever thread is free
+    for chunk in prange(n_chunks, nogil=True, num_threads=max(1, nworkers), schedule="dynamic"):
         failed += _chunk(chunk * (L * K) // n_chunks, (chunk + 1) * (L * K) // n_chunks, data,
                          weights, nbr, template, shift_int, shift_frac, valid, n_sizes,
                          search_box, template_box, line_axis, line_dir, &ring_of[0], qreach,

@@ -70,6 +70,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from holo2d import threads
 from holo2d.camera import LightField
 from holo2d.errors import InputError
 from holo2d.patches import _similarity
@@ -415,7 +416,7 @@ def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> np.nd
     out = np.empty((L, K) + valid.shape, np.float32)
     # the kernel reads any strided 4D view (an aligned grid's view of the raw, uncopied)
     _similarity.similarity(data, np.ascontiguousarray(weights, np.float64), *geometry,
-                           FLAT_STD ** 2, out)
+                           FLAT_STD ** 2, out, threads.num_threads())
     return out
 
 
