@@ -113,6 +113,63 @@ def test_camera_detected_once_on_the_first_frame(tmp_path, monkeypatch):
     assert res.written == 3
 
 
+
+@pytest.fixture
+def two_threads():
+    """Two kernel threads, so that two frames render at once (frames_in_flight)."""
+    from holo2d import threads
+    before = threads.num_threads()
+    threads.set_num_threads(2)
+    yield
+    threads.set_num_threads(before)
+
+
+def test_two_frames_at_once_give_the_bytes_of_one_at_a_time(tmp_path, frames_dir, two_threads,
+                                                            monkeypatch):
+    import holo2d.sequence as seq
+    assert seq.frames_in_flight(read_image(frames_dir / "f000.png").shape, 2) == (2, 1)
+    together = extract_sequence(frames_dir, tmp_path / "two", CAM, height=HEIGHT)
+    monkeypatch.setattr(seq, "frames_in_flight", lambda shape, n, concurrent=True: (1, n))
+    alone = extract_sequence(frames_dir, tmp_path / "one", CAM, height=HEIGHT)
+    assert together.written == alone.written == 3
+    for name in ("f000.png", "f001.png", "f002.png"):
+        assert (tmp_path / "two" / name).read_bytes() == (tmp_path / "one" / name).read_bytes()
+
+
+def test_a_failing_frame_stops_at_itself_with_the_frames_before_it_written(
+        tmp_path, frames_dir, two_threads, monkeypatch):
+    """Frame f001 fails while f002 renders beside it: the error names f001, f000 is kept."""
+    bad = read_image(frames_dir / "f001.png")
+    real = api.prepare
+
+    def prepare(frame, *args, **kwargs):
+        if np.array_equal(frame, bad):
+            raise InputError("its pixels are wrong")
+        return real(frame, *args, **kwargs)
+
+    monkeypatch.setattr(api, "prepare", prepare)
+    with pytest.raises(InputError, match="frame 'f001': its pixels are wrong"):
+        extract_sequence(frames_dir, tmp_path / "out", CAM, height=HEIGHT)
+    assert sorted(p.name for p in (tmp_path / "out.partial").glob("*.png")) == ["f000.png"]
+
+
+def test_a_damaged_source_keeps_every_frame_before_the_damage(tmp_path, frames_dir, two_threads,
+                                                              monkeypatch):
+    """The source fails after two frames, both rendering at once: both are written."""
+    import holo2d.sequence as seq
+    real = seq.FrameSource.frames
+
+    def frames(self, start=0):
+        yield from list(real(self, start))[:2]
+        raise InputError("cannot read 'f002.png': damaged")
+
+    monkeypatch.setattr(seq.FrameSource, "frames", frames)
+    with pytest.raises(InputError, match="damaged"):
+        extract_sequence(frames_dir, tmp_path / "out", CAM, height=HEIGHT)
+    assert sorted(p.name for p in (tmp_path / "out.partial").glob("*.png")) == ["f000.png",
+                                                                                "f001.png"]
+
+
 def test_video_in_video_out_stereo(tmp_path, shot, cli):
     src = tmp_path / "shot.mkv"
     assert write_video(src, (s.raw for s in shot), fps=24, lossless=True) == 3

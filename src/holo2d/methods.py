@@ -31,6 +31,10 @@ class Method:
     takes_patch: bool = False
     has_patch_map: bool = False
     description: str = ""
+    #: two images may render at once in one process (threads): its kernels are the compiled
+    #: core's, or numba kernels without ``parallel=True`` (numba's fallback threading layer,
+    #: where neither OpenMP nor TBB is there, aborts on two parallel launches at once)
+    concurrent: bool = True
 
 
 REGISTRY: dict[str, Method] = {}
@@ -49,11 +53,12 @@ MODULE_OF = {"ave": "holo2d.render.texture", "vsbe": "holo2d.render.texture",
 
 
 def register(name: str, *, takes_patch: bool = False, has_patch_map: bool = False,
-             description: str = ""):
+             description: str = "", concurrent: bool = True):
     """Decorator: register ``func`` as extraction method ``name``."""
     def deco(func):
         REGISTRY[name] = Method(name, func, takes_patch, has_patch_map,
-                                description or (func.__doc__ or "").strip().splitlines()[0])
+                                description or (func.__doc__ or "").strip().splitlines()[0],
+                                concurrent)
         return func
     return deco
 

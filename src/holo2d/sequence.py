@@ -30,10 +30,10 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-from holo2d import api
+from holo2d import api, threads
 from holo2d.camera import Camera
 from holo2d.errors import InputError
-from holo2d.methods import DEFAULT
+from holo2d.methods import DEFAULT, get as get_method
 from holo2d.io import (atomic_path, atomic_write, check_output_path, read_image, refuse_existing,
                        sequence_paths, tagged_path, write_image)
 from holo2d.progress import progress
@@ -293,39 +293,113 @@ def extract_sequence(source, output, camera: Camera | None = None, method: str =
     return SequenceResult(outputs, written, done, camera)
 
 
+#: a frame with more pixels than this is rendered alone (two in flight double the memory)
+FRAMES_IN_FLIGHT_MAX_PIXELS = 12_000_000
+
+
+def frames_in_flight(frame_shape, n_threads: int, concurrent: bool = True) -> tuple[int, int]:
+    """How many frames render at once, and on how many kernel threads each.
+
+    Two frames at once, each on half the threads, instead of one frame on
+    all of them: a frame's single-threaded steps (the estimator, the
+    regularisation, the kernel's set-up) then overlap the other frame's
+    parallel ones, and a kernel on fewer threads loses less to its
+    synchronisation (docs/benchmarks.md: 0.84x the time per 1080p frame on
+    two cores).  The bytes do not change: no kernel's result depends on its
+    thread count.  With one thread, frames of more than
+    :data:`FRAMES_IN_FLIGHT_MAX_PIXELS` or a method that is not
+    ``concurrent`` (:class:`holo2d.methods.Method`), one frame at a time.
+
+    Examples
+    --------
+    >>> frames_in_flight((1080, 1920, 3), 2), frames_in_flight((1080, 1920), 1)
+    ((2, 1), (1, 1))
+    >>> frames_in_flight((5433, 7240), 16), frames_in_flight((1080, 1920), 2, concurrent=False)
+    ((1, 16), (1, 2))
+    """
+    pixels = int(frame_shape[0]) * int(frame_shape[1])
+    if n_threads < 2 or pixels > FRAMES_IN_FLIGHT_MAX_PIXELS or not concurrent:
+        return 1, max(1, n_threads)
+    return 2, n_threads // 2
+
+
 def _render_frames(frames, src, done, work, camera, method, views, bits, to_video,
                    render_options) -> int:
-    """Render and write the frames from index ``done``; the number written."""
+    """Render and write the frames from index ``done``; the number written.
+
+    The frames are decoded one ahead in a thread (:func:`_prefetch`),
+    rendered :func:`frames_in_flight` at a time in others, and written in
+    order by one more; a frame that fails stops the run at its own index, with
+    every frame before it written.
+    """
     written = 0
     size = None
-    # one thread writes finished frames, in order, while this one renders the next (the
-    # PNG encoder and most of numpy release the GIL); a failed write stops the run at once
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="holo2d-write") as writer:
-        pending = deque()
-        for index, frame in progress(enumerate(_prefetch(frames), start=done),
-                                     total=len(src) - done, desc=f"{method} frames", unit="frame"):
-            if index >= len(src):
-                raise InputError(f"'{src.source}' holds more frames than it announces "
-                                 f"({len(src)}); re-mux it (ffmpeg -i IN -c copy OUT)")
-            name = src.names[index]
-            try:
-                lf = api.prepare(frame, camera, owned=True)  # each frame read afresh
-                for tag, pov in views:
-                    image = api.render(lf, method, pov=pov, **render_options).image
-                    if to_video and size is not None and image.shape[:2] != size:
-                        raise InputError(f"it gives a {image.shape[1]}x{image.shape[0]} image, "
-                                         f"the first frame {size[1]}x{size[0]}; a video needs "
-                                         "frames of one size")
-                    size = image.shape[:2]
-                    pending.append(writer.submit(write_image, _frame_file(work, name, tag),
-                                                 image, bits=bits))
-            except InputError as exc:
-                raise InputError(f"frame '{name}': {exc}") from None
-            while len(pending) > len(views):     # keep at most one frame's writes queued
-                pending.popleft().result()
-            written += 1
-        while pending:
+    bar = progress(total=len(src) - done, desc=f"{method} frames", unit="frame")
+
+    def render(frame, per_frame):
+        with threads.limited(per_frame):
+            lf = api.prepare(frame, camera, owned=True)  # each frame read afresh
+            return [(tag, api.render(lf, method, pov=pov, **render_options).image)
+                    for tag, pov in views]
+
+    def finish(name, rendered, pending):
+        nonlocal size, written
+        try:
+            images = rendered.result()
+            for tag, image in images:
+                if to_video and size is not None and image.shape[:2] != size:
+                    raise InputError(f"it gives a {image.shape[1]}x{image.shape[0]} image, "
+                                     f"the first frame {size[1]}x{size[0]}; a video needs "
+                                     "frames of one size")
+                size = image.shape[:2]
+                pending.append(writer.submit(write_image, _frame_file(work, name, tag), image,
+                                             bits=bits))
+        except InputError as exc:
+            raise InputError(f"frame '{name}': {exc}") from None
+        while len(pending) > len(views):     # keep at most one frame's writes queued
             pending.popleft().result()
+        written += 1
+        bar.update()
+
+    # the PNG encoder, the decoder and the kernels release the GIL; a failed write stops
+    # the run at once
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="holo2d-write") as writer, \
+            contextlib.ExitStack() as stack:
+        pending = deque()
+        rendering = deque()   # (name, future), in frame order
+        renderer = None
+        source = enumerate(_prefetch(frames), start=done)
+        try:
+            while True:
+                try:
+                    index, frame = next(source)
+                except StopIteration:
+                    break
+                except Exception:   # a damaged input: the frames before the damage are written
+                    while rendering:
+                        finish(*rendering.popleft(), pending)
+                    raise
+                if index >= len(src):
+                    raise InputError(f"'{src.source}' holds more frames than it announces "
+                                     f"({len(src)}); re-mux it (ffmpeg -i IN -c copy OUT)")
+                if renderer is None:
+                    in_flight, per_frame = frames_in_flight(frame.shape, threads.num_threads(),
+                                                            get_method(method).concurrent)
+                    renderer = stack.enter_context(ThreadPoolExecutor(
+                        max_workers=in_flight, thread_name_prefix="holo2d-render"))
+                rendering.append((src.names[index], renderer.submit(render, frame, per_frame)))
+                # one more frame queued than rendering: a renderer that is done starts the
+                # next frame at once, while this thread hands the last one to the writer
+                if len(rendering) > in_flight:
+                    finish(*rendering.popleft(), pending)
+            while rendering:
+                finish(*rendering.popleft(), pending)
+        finally:
+            for _, rendered in rendering:   # not started yet: not rendered at all
+                rendered.cancel()
+            bar.close()
+            while pending:    # what is rendered is written, even when the run stops
+                pending.popleft().result()
     return written
 
 

@@ -414,7 +414,7 @@ def project_per_channel(lf: LightField, pixel_patch_size, pov=(0.0, 0.0), out_he
     return np.clip(out, 0.0, 1.0).astype(np.float32)
 
 
-@register("dbe", has_patch_map=True,
+@register("dbe", has_patch_map=True, concurrent=False,  # numba's parallel kernels
           description="DBe (§3.3.2): per-pixel depth by graph cuts, projection at every pixel's depth, "
                       "per-channel blending (demosaicing)")
 def dbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediates: bool = False,
