@@ -20,9 +20,10 @@ frame size of thesis Table 5.6), the textured slanted surface of
   ``--repeat`` such processes: each one's steady time, and the median run in
   full (issue 17's figure is a median).
 * ``serial loop``: in that same process, the same frames extracted by the
-  plain loop read -> prepare -> render -> write (no prefetch, no writer
-  thread): the baseline for :func:`holo2d.sequence.extract_sequence`'s
-  pipelining.
+  plain loop read -> prepare -> render -> write (no prefetch, one frame at a
+  time on all threads, no writer thread): the baseline for
+  :func:`holo2d.sequence.extract_sequence`'s pipelining (a reader one frame
+  ahead, two frames rendering at once on half the threads each, a writer).
 """
 from __future__ import annotations
 
