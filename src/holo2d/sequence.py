@@ -304,7 +304,7 @@ def frames_in_flight(frame_shape, n_threads: int, concurrent: bool = True) -> tu
     all of them: a frame's single-threaded steps (the estimator, the
     regularisation, the kernel's set-up) then overlap the other frame's
     parallel ones, and a kernel on fewer threads loses less to its
-    synchronisation (docs/benchmarks.md: 0.84x the time per 1080p frame on
+    synchronisation (docs/benchmarks.md: 0.92x the time per 1080p frame on
     two cores).  The bytes do not change: no kernel's result depends on its
     thread count.  With one thread, frames of more than
     :data:`FRAMES_IN_FLIGHT_MAX_PIXELS` or a method that is not
@@ -337,10 +337,10 @@ def _render_frames(frames, src, done, work, camera, method, views, bits, to_vide
     bar = progress(total=len(src) - done, desc=f"{method} frames", unit="frame")
 
     def render(frame, per_frame):
-        with threads.limited(per_frame):
-            lf = api.prepare(frame, camera, owned=True)  # each frame read afresh
-            return [(tag, api.render(lf, method, pov=pov, **render_options).image)
-                    for tag, pov in views]
+        threads.set_num_threads(per_frame)   # this run's own render thread
+        lf = api.prepare(frame, camera, owned=True)  # each frame read afresh
+        return [(tag, api.render(lf, method, pov=pov, **render_options).image)
+                for tag, pov in views]
 
     def finish(name, rendered, pending):
         nonlocal size, written
