@@ -56,6 +56,10 @@ cdef struct Scratch:
     double *rb
     double *rwy
     double *rsy
+    # per micro-image (``(z L + l) K + k``), the ends of the run of columns of the last row
+    # this worker rendered: where the next band's first row starts looking for its own
+    idx *runl
+    idx *runr
 
 
 cdef extern from *:
@@ -384,8 +388,11 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
             ymx = -1
             ul = ncand[z, l, k]
             ur = -1
-            jl = m
-            jr = m
+            # any left end of a row's run is <= m and any right end >= m (m is in every run),
+            # so the search below ends at the same run from either start: this worker's last
+            # row of the micro-image, not m, saves walking out from the centre every band
+            jl = S.runl[KK]
+            jr = S.runr[KK]
             for i in range(i_lo, i_hi + 1):
                 dv = sign * (ys[i] - cy) * p / mu_y  # Eq. 20 inverted
                 sy = pov_y + dv
@@ -428,6 +435,8 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
                 ul = _imin(ul, jl)
                 ur = _imax(ur, jr)
                 nrow += 1
+            S.runl[KK] = jl
+            S.runr[KK] = jr
             if nrow == 0:
                 continue
             nw = ur - ul + 1
@@ -755,8 +764,14 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
             SS[wk].hrow = <double *>malloc(C * maxrows * maxw * sizeof(double))
             SS[wk].ri = <idx *>malloc(6 * band_h * sizeof(idx))
             SS[wk].rb = <double *>malloc(3 * band_h * sizeof(double))
-            if SS[wk].acc == NULL or SS[wk].hrow == NULL or SS[wk].ri == NULL or SS[wk].rb == NULL:
+            SS[wk].runl = <idx *>malloc(_imax(2 * P * L * K, 1) * sizeof(idx))
+            if (SS[wk].acc == NULL or SS[wk].hrow == NULL or SS[wk].ri == NULL
+                    or SS[wk].rb == NULL or SS[wk].runl == NULL):
                 raise MemoryError("the projection kernel's band buffers")
+            SS[wk].runr = SS[wk].runl + P * L * K
+            for KK in range(P * L * K):
+                SS[wk].runl[KK] = vmin[KK]
+                SS[wk].runr[KK] = vmin[KK]
             SS[wk].ry0 = SS[wk].ri + band_h
             SS[wk].ry1 = SS[wk].ri + 2 * band_h
             SS[wk].rjl = SS[wk].ri + 3 * band_h
@@ -778,6 +793,7 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
                 free(SS[wk].hrow)
                 free(SS[wk].ri)
                 free(SS[wk].rb)
+                free(SS[wk].runl)
             free(SS)
         free(T.tdu2)
         free(T.twx)
