@@ -302,10 +302,10 @@ def frames_in_flight(frame_shape, n_threads: int, concurrent: bool = True) -> tu
 
     Two frames at once, each on half the threads, instead of one frame on
     all of them: a frame's single-threaded steps (the estimator, the
-    regularisation, the kernel's set-up) then overlap the other frame's
-    parallel ones, and a kernel on fewer threads loses less to its
-    synchronisation (docs/benchmarks.md: 0.92x the time per 1080p frame on
-    two cores).  The bytes do not change: no kernel's result depends on its
+    regularisation, the kernel's set-up) no longer leave cores idle, since
+    the other frame keeps them busy, and a kernel on fewer threads spends
+    less CPU on the same work (docs/benchmarks.md: 0.92x the time per 1080p
+    frame on two cores).  The bytes do not change: no kernel's result depends on its
     thread count.  With one thread, frames of more than
     :data:`FRAMES_IN_FLIGHT_MAX_PIXELS` or a method that is not
     ``concurrent`` (:class:`holo2d.methods.Method`), one frame at a time.
