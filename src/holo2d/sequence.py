@@ -342,7 +342,7 @@ def _render_frames(frames, src, done, work, camera, method, views, bits, to_vide
         return [(tag, api.render(lf, method, pov=pov, **render_options).image)
                 for tag, pov in views]
 
-    def finish(name, rendered, pending):
+    def finish(name, rendered):
         nonlocal size, written
         try:
             images = rendered.result()
@@ -377,7 +377,7 @@ def _render_frames(frames, src, done, work, camera, method, views, bits, to_vide
                     break
                 except Exception:   # a damaged input: the frames before the damage are written
                     while rendering:
-                        finish(*rendering.popleft(), pending)
+                        finish(*rendering.popleft())
                     raise
                 if index >= len(src):
                     raise InputError(f"'{src.source}' holds more frames than it announces "
@@ -391,9 +391,9 @@ def _render_frames(frames, src, done, work, camera, method, views, bits, to_vide
                 # one more frame queued than rendering: a renderer that is done starts the
                 # next frame at once, while this thread hands the last one to the writer
                 if len(rendering) > in_flight:
-                    finish(*rendering.popleft(), pending)
+                    finish(*rendering.popleft())
             while rendering:
-                finish(*rendering.popleft(), pending)
+                finish(*rendering.popleft())
         finally:
             for _, rendered in rendering:   # not started yet: not rendered at all
                 rendered.cancel()
