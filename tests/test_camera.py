@@ -174,3 +174,77 @@ def test_compiled_resampling_is_bilinear_gather_to_the_bit(cam, shape):
                                  lf.centres[:, :, 1, None, None] + dv[None, None, :, None])
     b = lf.bounds[:, :, :, None, None]
     np.testing.assert_array_equal(lf.data, bilinear_gather(img, xs, ys, (b[0], b[2]), (b[1], b[3])))
+
+
+# ---------------------------------------------------------------- lens types (SPEC §2)
+import itertools
+
+from holo2d.camera import LensType, lens_colour
+
+THREE_TYPES = [{"offset": (0, 0), "focus_patch": 6.0, "depth_range": (4.0, 8.0)},
+               {"offset": (1, 0), "focus_patch": 9.0},
+               {"offset": (-1, 0), "focus_patch": 12.0}]
+
+
+@pytest.mark.parametrize("grid, n", [("hex", 3), ("square", 2), ("square", 3)])
+def test_lens_types_no_two_neighbours_alike(grid, n):
+    """Micro-images one pitch apart (the nearest neighbours) never share a type,
+    and a type's nearest members are sqrt(3) pitch apart on hex (Raytrix's sub-grid)."""
+    cam = Camera(pitch_x=20.0, grid=grid, rotation=3.0,
+                 lens_types=[{"offset": (i, 0), "focus_patch": 5.0 + i} for i in range(n)])
+    k, l = np.meshgrid(np.arange(-4, 9), np.arange(-5, 8))
+    x, y = cam.centre(k, l)
+    t = cam.lens_type(k, l)
+    pts = np.stack([x.ravel(), y.ravel()], 1)
+    d = np.hypot(*(pts[:, None] - pts[None]).transpose(2, 0, 1))
+    same = t.ravel()[:, None] == t.ravel()[None]
+    near = (d > 1e-6) & (d < cam.pitch_x * 1.01)
+    assert near.sum() > 100 and not (same & near).any()
+    if grid == "hex":
+        own = np.where(same & (d > 1e-6), d, np.inf).min(axis=1)
+        np.testing.assert_allclose(own, np.sqrt(3) * cam.pitch_x, rtol=1e-9)
+    assert sorted(np.unique(t)) == list(range(n))
+
+
+def test_lens_types_offset_names_the_type():
+    cam = Camera(pitch_x=30, grid="hex", lens_types=THREE_TYPES)
+    for i, spec in enumerate(THREE_TYPES):
+        assert int(cam.lens_type(*spec["offset"])) == i
+    # every micro-image of a type is three columns apart along a row
+    assert cam.lens_type(np.arange(0, 12, 3), 4).tolist() == [int(cam.lens_type(0, 4))] * 4
+
+
+def test_lens_types_toml_round_trip(tmp_path):
+    cam = Camera(pitch_x=34.865, grid="hex", lens_types=THREE_TYPES)
+    cam.save(tmp_path / "c.toml")
+    back = Camera.load(tmp_path / "c.toml")
+    assert back == cam
+    assert back.lens_types[0] == LensType((0, 0), 6.0, (4.0, 8.0))
+    assert back.lens_types[1].depth_range is None
+    # a one-type camera writes no key, and old files keep loading
+    assert "lens_types" not in Camera(pitch_x=30).to_dict()
+
+
+@pytest.mark.parametrize("types, match", [
+    ([{"offset": (0, 0), "focus_patch": 6}, {"offset": (3, 0), "focus_patch": 9},
+      {"offset": (1, 0), "focus_patch": 12}], "sub-lattices"),
+    ([{"offset": (0, 0), "focus_patch": 6}, {"offset": (1, 0), "focus_patch": 9}], "3 lens types"),
+    ([{"offset": (0, 0), "focus_patch": -1}], "focus_patch"),
+    ([{"offset": (0, 0), "focus_patch": 5, "depth_range": (3, 2)}], "depth_range"),
+    ([{"offset": (0,), "focus_patch": 5}], "offset"),
+    ([{"offset": (0, 0), "focus": 5}], "lens_types"),
+])
+def test_lens_types_refused(types, match):
+    with pytest.raises(InputError, match=match):
+        Camera(pitch_x=30, grid="hex", lens_types=types)
+
+
+def test_light_field_lens_types_follow_absolute_index():
+    """The 4D view's type map is the camera's at the complete micro-images' own (k, l)."""
+    cam = Camera(pitch_x=20, grid="hex", offset_x=-5.0, offset_y=10, lens_types=THREE_TYPES)
+    lf = light_field(np.zeros((120, 200), np.float32), cam)
+    k0, l0, K, L = cam.complete_range(lf.shape)
+    assert k0 == 1  # the first column's micro-image is incomplete
+    assert lf.lens_types.shape == lf.grid_shape
+    for l, k in itertools.product(range(L), range(K)):
+        assert lf.lens_types[l, k] == cam.lens_type(k0 + k, l0 + l)
