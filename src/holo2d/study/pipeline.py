@@ -41,31 +41,35 @@ Datasets
 * ``"synth:NAME,NAME,..."`` (or ``"synth:all"``, or a list of names):
   synthetic scenes of :mod:`holo2d.synth`, rendered on the fly at their small
   default size (10 x 8 micro-images, pitch 36) with ``scene_seed``.
+
+The dataset's images are found by :mod:`.datasets`, the planes chosen by
+:mod:`.planes`, the scores kept by :mod:`.cache`; this module runs them.
 """
 from __future__ import annotations
 
 import concurrent.futures
 import contextlib
-import functools
-import hashlib
 import json
 import logging
 import math
 import multiprocessing
 import os
-import re
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from holo2d.errors import InputError
+from holo2d.study.cache import CACHE_FORMAT, _cache_path, _cached, _fingerprint
+from holo2d.study.datasets import StudyImage, discover
+from holo2d.study.planes import FocusPlane, extraction_plan, focus_planes, vsbe_drift
 
 log = logging.getLogger("holo2d.study")
 
 __all__ = ["run_study", "focus_planes", "vsbe_drift", "extraction_plan", "discover",
            "FocusPlane", "StudyImage", "DEFAULT_METHODS", "MAX_HEIGHT", "MIN_HEIGHT"]
+
 
 def _default_methods():
     """The thesis's methods (§5.1.2), DAPBe first; holo2d's default method beside DAPBe.
@@ -86,388 +90,6 @@ DEFAULT_METHODS = _default_methods()
 MAX_HEIGHT = 1080
 #: the smallest automatic height: two 96-row NIQE blocks (NIQE needs one)
 MIN_HEIGHT = 192
-SYNTH_PREFIX = "synth:"
-RAW_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp")
-#: file names that are never raws (ground truth and maps that ``holo2d synth`` writes)
-NOT_RAW = ("gt", "patch_map")
-#: bump when the cache content or the scoring changes: old caches are then redone
-CACHE_FORMAT = 2
-
-
-# --------------------------------------------------------------------------- focus planes
-
-@dataclass(frozen=True)
-class FocusPlane:
-    """A plane of focus chosen from a patch-size distribution.
-
-    Attributes
-    ----------
-    m : float
-        The patch size of the plane, in samples (0.1 sample steps).
-    share : float
-        Share of the micro-images this plane focuses (their patch size lies
-        within the tolerance of ``m`` and no earlier plane took them).
-    low, high : float
-        Range of those micro-images' patch sizes.
-    """
-
-    m: float
-    share: float
-    low: float
-    high: float
-
-
-def focus_planes(patch_sizes, max_planes=5, tolerance=1.0, coverage=0.9, min_share=0.05):
-    """Planes of focus for a scene: the modes of its patch-size distribution.
-
-    The thesis extracted each scene with the texture methods at 1-5 planes
-    of focus, one per scene element that could be brought into focus
-    (Table 5.8 names them: "Background, Trees, Water Splash, Fountain"), and
-    at fewer planes where fewer were viable (Table 5.7).  This is that rule
-    made automatic, on the patch sizes ``M`` of the micro-images:
-
-    1. a plane at ``M`` focuses the micro-images with ``|M_k - M| <= tolerance``;
-    2. greedily, the next plane is put where it focuses the most micro-images
-       not focused yet (candidate positions: the patch sizes themselves, ties
-       to the smaller ``M``); the plane is the median of the patch sizes it
-       takes, rounded to 0.1 sample;
-    3. planes are added until ``coverage`` of the micro-images are focused,
-       ``max_planes`` are chosen, or the next plane would focus fewer than
-       ``min_share`` of them (too small an element to be a plane of focus).
-
-    A layered scene thus gets one plane per layer (the modes, largest
-    first); a continuous depth ramp gets planes spread along it about
-    ``2 * tolerance`` apart (like quantiles).  The default tolerance of one
-    sample is twice the resolution of SSPe, which rounds ``M`` to whole samples.
-
-    Parameters
-    ----------
-    patch_sizes : array_like
-        Patch sizes, e.g. an ``(L, K)`` map per micro-image; NaN and values
-        <= 0 are left out.
-    max_planes : int
-        At most this many planes (1-5 in the thesis).
-    tolerance : float
-        Half width, in samples, of the patch sizes one plane focuses.
-    coverage : float
-        Stop once this share of the micro-images is focused.
-    min_share : float
-        Smallest share a plane must focus (the first plane is always kept).
-
-    Returns
-    -------
-    list of FocusPlane
-        In order of choice (largest share first).
-
-    Examples
-    --------
-    >>> [p.m for p in focus_planes([6.1] * 50 + [9.4] * 20 + [13.0] * 10)]
-    [6.1, 9.4, 13.0]
-    >>> [p.m for p in focus_planes([10.0] * 80)]
-    [10.0]
-    """
-    v = np.asarray(patch_sizes, dtype=np.float64).ravel()
-    v = np.sort(v[np.isfinite(v) & (v > 0)])
-    if v.size == 0:
-        raise InputError("the patch-size map has no valid patch size; cannot choose focus planes")
-    max_planes = int(max_planes)
-    if max_planes < 1:
-        raise InputError(f"the number of focus planes must be >= 1, got {max_planes}")
-    tol = float(tolerance)
-    free = np.ones(v.size, bool)
-    planes = []
-    while len(planes) < max_planes and (1 - free.mean()) < coverage - 1e-12:
-        cand = v[free]
-        # free values within +-tol of each candidate (v is sorted)
-        cum = np.concatenate([[0], np.cumsum(free)])
-        counts = cum[np.searchsorted(v, cand + tol, "right")] - cum[np.searchsorted(v, cand - tol,
-                                                                                      "left")]
-        best = int(np.argmax(counts))        # first maximum = smallest M
-        if planes and counts[best] < min_share * v.size:
-            break
-        centre = cand[best]
-        take = free & (np.abs(v - centre) <= tol)
-        taken = v[take]
-        planes.append(FocusPlane(m=round(float(np.median(taken)), 1),
-                                 share=float(take.sum() / v.size),
-                                 low=float(taken.min()), high=float(taken.max())))
-        free &= ~take
-    return planes
-
-
-def vsbe_drift(m, views):
-    """The VSBe drift that focuses patch size ``m`` (thesis §3.2.2, Eq. 5).
-
-    The AVe views of VSBe are one sample apart inside the micro-images.  A
-    point at patch size ``M`` moves by ``1 / M`` micro-images between
-    adjacent views (SPEC §3: ``X = c_k + s * mu / M``), that is by
-    ``views / M`` pixels of the views upsampled ``views`` times; the drift
-    that stacks it is that shift, rounded to a whole pixel as the method
-    requires (the thesis: some depths cannot be brought into focus).
-
-    Examples
-    --------
-    >>> vsbe_drift(5.0, 5), vsbe_drift(12.0, 5), vsbe_drift(2.5, 5)
-    (1, 0, 2)
-    """
-    return int(math.floor(int(views) / float(m) + 0.5))
-
-
-def extraction_plan(methods, planes, vsbe_views=5):
-    """The extractions of one image: ``(method, param, options, tag)`` per output.
-
-    * ``dapbe`` (and any method that chooses its own patch sizes, e.g.
-      ``dme``, ``dbe``): once, ``param = None``;
-    * ``ave``: once (one sample per micro-image: no focus), ``param = None``;
-    * ``vsbe``: once per distinct drift of the planes (:func:`vsbe_drift`),
-      ``param`` = the largest plane of that drift, ``views = vsbe_views``;
-    * ``sspe``: once per distinct whole-sample patch size of the planes
-      (the method rounds ``M``), ``param`` = that integer;
-    * ``sspbe`` (and any other method that takes a patch): at every plane.
-
-    Planes are taken in the order given (largest share first), so a plane
-    that adds nothing new to a method (same drift, same rounded ``M``) is
-    dropped for that method only, as the thesis's Table 5.7 counts fewer
-    VSBe extractions where the drift could not separate the planes.
-
-    Returns
-    -------
-    list of (str, float or None, dict, str)
-        ``tag`` names the output file: ``dapbe``, ``sspbe-M9.4``, ``vsbe-d1``.
-    """
-    from holo2d.methods import get
-
-    plan = []
-    ms = [p.m if isinstance(p, FocusPlane) else float(p) for p in planes]
-    for method in methods:
-        meta = get(method)
-        if method == "vsbe":
-            seen = set()
-            for m in ms:
-                d = vsbe_drift(m, vsbe_views)
-                if d not in seen:
-                    seen.add(d)
-                    plan.append((method, m, {"views": int(vsbe_views), "drift": d},
-                                 f"vsbe-d{d}"))
-        elif method == "sspe":
-            for m in dict.fromkeys(int(round(m)) for m in ms):
-                plan.append((method, float(m), {}, f"sspe-M{m}"))
-        elif meta.takes_patch:
-            for m in dict.fromkeys(ms):
-                plan.append((method, m, {}, f"{method}-M{m:g}"))
-        else:
-            plan.append((method, None, {}, method))
-    return plan
-
-
-# --------------------------------------------------------------------------- datasets
-
-@dataclass(frozen=True)
-class StudyImage:
-    """One holoscopic image of a dataset.
-
-    ``kind`` is ``"synth"`` (``source`` = scene name) or ``"file"``
-    (``source`` = the raw's path, ``camera`` its camera file, ``gt`` and
-    ``patch_map`` the optional ground truth and true patch-size map).
-    """
-
-    id: str
-    kind: str
-    source: str
-    camera: str | None = None
-    gt: str | None = None
-    patch_map: str | None = None
-    scene_json: str | None = None
-    options: dict = field(default_factory=dict)
-
-
-def _safe_id(text):
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("._") or "image"
-
-
-def discover(dataset, out_dir=None, scene_seed=0, synth_options=None):
-    """The holoscopic images of a dataset (see the module docstring).
-
-    Parameters
-    ----------
-    dataset : str, Path or list of str
-        A folder, ``"synth:NAME,NAME"`` / ``"synth:all"``, or scene names.
-    out_dir : Path, optional
-        The report folder; raws inside it are not part of the dataset.
-    scene_seed : int
-        Seed of the synthetic scenes.
-    synth_options : dict, optional
-        Options of :func:`holo2d.synth.synthesize` for every synthetic scene.
-
-    Raises
-    ------
-    InputError
-        An empty folder, a raw without a camera file, an unknown scene name.
-    """
-    if isinstance(dataset, (list, tuple)):
-        return _synthetic_items([str(n) for n in dataset], scene_seed, synth_options)
-    text = str(dataset)
-    path = Path(dataset)
-    if text.startswith(SYNTH_PREFIX) and not path.exists():
-        names = [n.strip() for n in text[len(SYNTH_PREFIX):].split(",") if n.strip()]
-        return _synthetic_items(names, scene_seed, synth_options)
-    if not path.exists():
-        raise InputError(f"dataset '{text}' does not exist; give a folder of raws with camera "
-                         f"files or {SYNTH_PREFIX}NAME,NAME (synthetic scenes)")
-    if not path.is_dir():
-        raise InputError(f"dataset '{text}' is a file; give a folder of raws with camera files "
-                         f"or {SYNTH_PREFIX}NAME,NAME")
-    return _folder_items(path, out_dir)
-
-
-def _synthetic_items(names, seed, options):
-    from holo2d.synth import scene_names
-
-    known = scene_names()
-    if names == ["all"]:
-        names = list(known)
-    if not names:
-        raise InputError(f"no synthetic scene named; give {SYNTH_PREFIX}NAME,NAME with names "
-                         f"from {', '.join(known)} (or {SYNTH_PREFIX}all)")
-    for n in names:
-        if n.startswith(SYNTH_PREFIX):
-            n = n[len(SYNTH_PREFIX):]
-        if n not in known:
-            raise InputError(f"unknown synthetic scene '{n}'; choose from {', '.join(known)}")
-    names = [n[len(SYNTH_PREFIX):] if n.startswith(SYNTH_PREFIX) else n for n in names]
-    dup = next((n for n in names if names.count(n) > 1), None)
-    if dup:
-        raise InputError(f"synthetic scene '{dup}' is named twice; name each scene once")
-    opts = dict(options or {})
-    opts["seed"] = int(opts.get("seed", seed))
-    return [StudyImage(id=_safe_id(n), kind="synth", source=n, options=opts) for n in names]
-
-
-def _folder_items(root, out_dir):
-    skip = Path(out_dir).resolve() if out_dir is not None else None
-    raws = []
-    for p in sorted(root.rglob("*")):
-        rel = p.relative_to(root)
-        if any(part.startswith(".") for part in rel.parts) or not p.is_file():
-            continue
-        if skip is not None and (p.resolve() == skip or skip in p.resolve().parents):
-            continue
-        if p.suffix.lower() in RAW_SUFFIXES and not _is_companion(p):
-            raws.append(p)
-    if not raws:
-        raise InputError(f"dataset folder '{root}' holds no raw image "
-                         f"({'/'.join(s[1:] for s in RAW_SUFFIXES)}); give a folder of raws "
-                         "with camera files (holo2d synth SCENE -o DIR writes one)")
-    per_folder = {}
-    for p in raws:
-        per_folder.setdefault(p.parent, []).append(p)
-    items, ids = [], {}
-    for p in raws:
-        own = p.with_suffix(".toml")
-        shared = p.parent / "camera.toml"
-        only = len(per_folder[p.parent]) == 1
-        prefixes = [p.stem + "_"] + ([""] if only else [])   # X_gt.png, or gt.png if alone
-        if own.is_file():
-            camera = own
-        elif shared.is_file():
-            camera = shared
-        else:
-            raise InputError(f"raw '{p}' has no camera file; put {own.name} beside it or "
-                             "camera.toml in its folder (holo2d calibrate RAW --json gives "
-                             "the keys)")
-        alone = camera == shared and only
-        rel = p.parent.relative_to(root) if alone else p.relative_to(root).with_suffix("")
-        ident = _safe_id("-".join(rel.parts) if rel.parts else root.resolve().name)
-        if ident in ids:
-            raise InputError(f"raws '{ids[ident]}' and '{p}' both give the image name "
-                             f"'{ident}'; rename one")
-        ids[ident] = p
-        gt = _companion(p.parent, [q + "gt" for q in prefixes], RAW_SUFFIXES)
-        pm = _companion(p.parent, [q + "patch_map" for q in prefixes], (".npy",))
-        sj = p.parent / "scene.json" if only and (p.parent / "scene.json").is_file() else None
-        items.append(StudyImage(id=ident, kind="file", source=str(p), camera=str(camera),
-                                gt=gt, patch_map=pm, scene_json=None if sj is None else str(sj)))
-    return items
-
-
-def _is_companion(p):
-    stem = p.stem
-    return stem in NOT_RAW or any(stem.endswith("_" + n) for n in NOT_RAW)
-
-
-def _companion(folder, stems, suffixes):
-    for stem in stems:
-        for s in suffixes:
-            for cand in (folder / (stem + s), folder / (stem + s.upper())):
-                if cand.is_file():
-                    return str(cand)
-    return None
-
-
-# --------------------------------------------------------------------------- fingerprints
-
-def _file_digest(path, h):
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-
-
-#: the parts of holo2d whose code makes the scores (a change there redoes the study)
-CODE_PARTS = ("camera.py", "io.py", "output.py", "preprocess.py", "api.py", "methods.py",
-              "dapbe.py", "render", "patches", "metrics", "synth", "study/pipeline.py")
-
-
-@functools.lru_cache(maxsize=1)
-def _code_digest():
-    """Hash of the source of :data:`CODE_PARTS` (extraction, metrics, synthesis)."""
-    root = Path(__file__).resolve().parents[1]
-    h = hashlib.sha256()
-    for part in CODE_PARTS:
-        path = root / part
-        files = sorted(path.rglob("*.py")) if path.is_dir() else [path]
-        for f in files:
-            if f.is_file():
-                h.update(f.relative_to(root).as_posix().encode())
-                h.update(f.read_bytes())
-    return h.hexdigest()
-
-
-def _fingerprint(item, settings):
-    """Hash of everything an image's scores depend on: its files, the settings, the code."""
-    import holo2d
-
-    h = hashlib.sha256()
-    h.update(json.dumps({"format": CACHE_FORMAT, "version": holo2d.__version__,
-                         "code": _code_digest(),
-                         "item": {k: v for k, v in asdict(item).items()
-                                  if k in ("id", "kind", "options")}
-                         | ({"source": item.source} if item.kind == "synth" else {}),
-                         "settings": settings}, sort_keys=True, default=str).encode())
-    for key in ("source", "camera", "gt", "patch_map", "scene_json"):
-        path = getattr(item, key)
-        if item.kind == "file" and path:
-            h.update(key.encode())
-            _file_digest(path, h)
-    return h.hexdigest()
-
-
-def _cache_path(out, item):
-    return out / "cache" / f"{item.id}.json"
-
-
-def _cached(out, item, key):
-    """The cached result of ``item`` if it is complete and up to date, else None."""
-    path = _cache_path(out, item)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    if not isinstance(data, dict) or data.get("key") != key:
-        return None
-    files = [data.get("gt_file")] + [r.get("file") for r in data.get("records", [])]
-    if not all((out / f).is_file() for f in files if f):
-        return None
-    return data
 
 
 # --------------------------------------------------------------------------- one image
