@@ -13,7 +13,7 @@ process; file decode is not timed):
 
 The scene is a textured surface whose patch size grows from 0.12 to 0.3
 pitch across the image, so the NCC search, Eq. 18 and the projection see
-realistic work.  ``fast`` is :func:`holo2d.dapbe.dapbe`; ``v1`` is the first
+realistic work.  ``fast`` is :func:`holo2d.render.dapbe.dapbe`; ``v1`` is the first
 straightforward version: the NumPy similarity map
 (``tests/_reference.py``, vectorised over micro-images, one
 ``(r, q)`` at a time) with the same estimator, optimisation and projection
@@ -42,7 +42,7 @@ import json, resource, sys, time
 t_import = time.perf_counter()
 import numpy as np
 from holo2d.camera import Camera, light_field
-from holo2d.dapbe import dapbe
+from holo2d.render.dapbe import dapbe
 from holo2d.patches import disparity, estimator, optimise_patch_sizes, similarity_map
 sys.path.insert(0, sys.argv[4])                    # tests/: the test-only NumPy baseline
 from _reference import similarity_map_reference

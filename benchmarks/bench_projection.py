@@ -82,7 +82,7 @@ def _load():
 
 def cases():
     from holo2d.camera import Camera, light_field
-    from holo2d.dapbe import dapbe
+    from holo2d.render.dapbe import dapbe
     from holo2d.synth import synthesize
 
     s = synthesize("three_planes", camera=Camera(pitch_x=28), shape=(1080, 1920))
@@ -97,7 +97,7 @@ def cases():
 def main(argv):
     import numba
 
-    from holo2d.dapbe import dapbe
+    from holo2d.render.dapbe import dapbe
     from holo2d.render.projection import _patch_array, _render, output_shape, project_blend
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))

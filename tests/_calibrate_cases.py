@@ -158,7 +158,7 @@ def dapbe_psnr(synthetic, cameras, height: int = 200) -> list:
     out = []
     for cam in cameras:
         try:
-            img = holo2d.dapbe.dapbe(holo2d.prepare(synthetic.raw, cam), out_height=height)
+            img = holo2d.dapbe(holo2d.prepare(synthetic.raw, cam), out_height=height)
         except InputError:      # micro-images too small for DAPBe's templates
             out.append(float("nan"))
             continue

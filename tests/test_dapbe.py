@@ -6,7 +6,7 @@ from _plane import render_plane
 from holo2d import methods
 from holo2d.api import render
 from holo2d.camera import Camera, light_field
-from holo2d.dapbe import DapbeResult, dapbe
+from holo2d.render.dapbe import DapbeResult, dapbe
 from holo2d.errors import InputError
 from holo2d.patches import patch_sizes, similarity_map
 from holo2d.render.projection import project_blend

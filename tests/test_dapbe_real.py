@@ -22,7 +22,7 @@ def georgiev():
     cam = Camera(pitch_x=src["pitch_x"], pitch_y=src["pitch_y"], offset_x=src["offset_x"],
                  offset_y=src["offset_y"], rotation=src["rotation_deg"], inverted=src["inverted"])
     lf = holo2d.prepare(FOLDER / src["file"], cam)
-    return src, cam, lf, holo2d.dapbe.dapbe(lf, out_height=1080, return_intermediates=True)
+    return src, cam, lf, holo2d.dapbe(lf, out_height=1080, return_intermediates=True)
 
 
 def test_patch_map_separates_near_objects_from_can_and_wall(georgiev):

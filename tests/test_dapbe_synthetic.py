@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from holo2d.camera import Camera, light_field
-from holo2d.dapbe import dapbe
+from holo2d.render.dapbe import dapbe
 from holo2d.preprocess import preprocess
 from holo2d.render.projection import project_blend
 from holo2d.synth import synthesize

@@ -131,14 +131,14 @@ def test_calibrate_and_extract_warn_alike(cli, raw, tmp_path, caplog, monkeypatc
     import types
 
     import holo2d.calibrate
-    import holo2d.calibrate.cli
+    import holo2d.cli_calibrate
     cam = Camera(pitch_x=15)
 
     def fake(image, **kw):
         return types.SimpleNamespace(camera=cam, confidence=0.89, diagnostics={},
                                      to_dict=lambda: {"confidence": 0.89})
     monkeypatch.setattr(holo2d.calibrate, "calibrate", fake)
-    monkeypatch.setattr(holo2d.calibrate.cli, "calibrate", fake)
+    monkeypatch.setattr(holo2d.cli_calibrate, "calibrate", fake)
     expected = api.uncertainty_warning(cam, 0.89)
     for args in (["calibrate", raw], ["extract", raw, "-o", tmp_path / "o.png", "--method", "ave"]):
         caplog.clear()

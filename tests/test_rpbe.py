@@ -1,6 +1,5 @@
 """RPBe, the default all-in-focus method (issue 15), against synthetic ground truth."""
 import functools
-import types
 
 import numpy as np
 import pytest
@@ -59,10 +58,8 @@ def test_rpbe_is_the_default_everywhere():
     s, lf = scene("plane", grid="square", aperture=0.0, pitch=28.0, micro_images=(14, 10))
     img = holo2d.extract(s.raw, s.camera, height=None, fit="none")
     np.testing.assert_array_equal(img, rpbe(light_field(preprocess(s.raw, s.camera), s.camera)))
-    # the thesis's DAPBe keeps its module and its function
-    import holo2d.dapbe as m
-    assert isinstance(m, types.ModuleType) and m.dapbe is dapbe
-    assert holo2d.dapbe is m
+    # the thesis's DAPBe is a function at the top level, as holo2d.rpbe is
+    assert holo2d.dapbe is dapbe
 
 
 def test_subpixel_peak_is_the_parabola_vertex():

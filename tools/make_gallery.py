@@ -66,12 +66,12 @@ def main():
                      offset_y=src["offset_y"], rotation=src["rotation_deg"], inverted=src["inverted"])
         raw = holo2d.read(REAL / src["file"])
         lf = holo2d.prepare(raw, cam)
-        res = holo2d.dapbe.dapbe(lf, out_height=HEIGHT, return_intermediates=True)
+        res = holo2d.dapbe(lf, out_height=HEIGHT, return_intermediates=True)
         new = rpbe(lf, out_height=HEIGHT, return_intermediates=True)
         crop = raw[1100:1100 + 450, 900:900 + 400]
         m, best, cells = row("georgiev", lf, crop, res, new, range(6, 17), "")
         # the plain wall on the left at the thesis's 1080 lines: DAPBe's box outlines
-        wall = {name: f(lf, out_height=1080) for name, f in (("dapbe", holo2d.dapbe.dapbe),
+        wall = {name: f(lf, out_height=1080) for name, f in (("dapbe", holo2d.dapbe),
                                                              ("rpbe", rpbe))}
         seams = {k: seam_index(v, cam, lf.shape, extent=lf.extent) for k, v in wall.items()}
         wall_cells = [save(f"georgiev_wall_{k}.png", v[520:820, 0:260]) for k, v in wall.items()]
@@ -94,7 +94,7 @@ def main():
     s = synthesize("three_planes", camera=Camera(pitch_x=36), micro_images=(24, 18))
     lf = holo2d.prepare(s.raw, s.camera)
     h = 288
-    res = holo2d.dapbe.dapbe(lf, out_height=h, return_intermediates=True)
+    res = holo2d.dapbe(lf, out_height=h, return_intermediates=True)
     new = rpbe(lf, out_height=h, return_intermediates=True)
     gt = s.gt(out_height=h)
     scores = {m: psnr(sspbe(lf, patch=m, out_height=h), gt) for m in np.arange(5, 15, 0.5)}

@@ -38,7 +38,7 @@ _LAZY = {
     "read_image": ("holo2d.io", "read_image"), "read_sequence": ("holo2d.io", "read_sequence"),
     "write_image": ("holo2d.io", "write_image"),
     "rpbe": ("holo2d.render.rpbe", "rpbe"),           # the default all-in-focus method
-    "dapbe": ("holo2d.dapbe", None),                  # the thesis's method: a module (.dapbe)
+    "dapbe": ("holo2d.render.dapbe", "dapbe"),       # the thesis's method
     "calibrate": ("holo2d.calibrate", "calibrate"),
     "extract_sequence": ("holo2d.sequence", "extract_sequence"),
     "methods": ("holo2d.methods", None), "synth": ("holo2d.synth", None),

@@ -2,10 +2,12 @@
 
 The options every command shares (:func:`common_options`) and the
 ``extract`` command, the package's own, live here; every other subcommand
-lives in the ``cli.py`` of its package (``holo2d.synth.cli``,
-``holo2d.metrics.cli``, ...) and is loaded lazily, so that ``holo2d --help``
-stays fast and a subcommand's heavy imports (web framework, plotting) are
-paid only when it runs.
+lives in a ``cli_<name>`` module beside this one (:mod:`holo2d.cli_synth`,
+:mod:`holo2d.cli_metrics`, ...; ``batch`` in :mod:`holo2d.batch.command`)
+and is loaded lazily, so that ``holo2d --help`` stays fast and a
+subcommand's heavy imports (web framework, plotting) are paid only when it
+runs.  No library module imports the command line (``lint-imports``,
+docs/architecture.md).
 
 Exit codes: 0 success, 2 bad input or usage (one line on stderr), 1 a bug.
 """
@@ -97,16 +99,16 @@ def common_options(func):
 SUBCOMMANDS = {
     "extract": ("holo2d.cli:extract",
                 "Extract 2D image(s) from a holoscopic image RAW."),
-    "calibrate": ("holo2d.calibrate:calibrate_command",
+    "calibrate": ("holo2d.cli_calibrate:calibrate_command",
                   "Detect the micro-lens grid of RAW: pitch, offset, rotation, grid, inversion, crop, "
                   "aperture."),
-    "synth": ("holo2d.synth:synth_command",
+    "synth": ("holo2d.cli_synth:synth_command",
               "Render a synthetic holoscopic SCENE with its ground truth into DIR."),
-    "metrics": ("holo2d.metrics.cli:metrics_command",
+    "metrics": ("holo2d.cli_metrics:metrics_command",
                 "Rate 2D images with NIQE, BRISQUE and AQI (and PSNR/SSIM, seam index)."),
-    "study": ("holo2d.study.cli:study_command",
+    "study": ("holo2d.cli_study:study_command",
               "The evaluation study of the thesis (chapters 5-6), rerunnable."),
-    "acr": ("holo2d.acr.cli:acr_group",
+    "acr": ("holo2d.cli_acr:acr_group",
             "Subjective ACR tests (ITU-T P.910, thesis §5.3) in a browser."),
     "batch": ("holo2d.batch:batch_command",
               "Extract many raws on Dask (local processes, or a cluster), resumable."),

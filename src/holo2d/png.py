@@ -241,7 +241,7 @@ def _deflate_strip(flat, y0, y1, depth, last):
     """Rows ``y0 .. y1 - 1`` as one IDAT chunk's worth of deflate data: ``(data, adler, n)``.
 
     The rows (and the one above, for the Up filter) are made ``depth``-bit
-    levels first when ``flat`` is float32 (:func:`holo2d.io.quantise`),
+    levels first when ``flat`` is float32 (:func:`holo2d.levels.quantise`),
     Up-filtered into this strip's own buffer and deflated (raw, no header);
     every strip but the last ends with a sync flush (an empty stored block),
     which leaves the stream on a byte boundary with the strip complete.
@@ -251,7 +251,7 @@ def _deflate_strip(flat, y0, y1, depth, last):
 
     src = flat[max(0, y0 - 1):y1]
     if flat.dtype == np.float32:
-        from holo2d.io import quantise   # its one compiled pass, on these rows alone
+        from holo2d.levels import quantise   # its one compiled pass, on these rows alone
         src = quantise(src, depth)
     above = src[0] if y0 > 0 else np.zeros(src.shape[1], src.dtype)
     rows = np.empty((y1 - y0, src.shape[1] * depth // 8 + 1), np.uint8)
@@ -266,7 +266,7 @@ def encode(image: np.ndarray, bits: int | None = None) -> bytes:
 
     ``image`` holds ``uint8`` or ``uint16`` levels, or is ``float32`` in [0, 1]
     with ``bits`` (8 or 16): then every strip makes its own rows levels
-    (:func:`holo2d.io.quantise`'s numbers), so that no whole-image integer copy
+    (:func:`holo2d.levels.quantise`'s numbers), so that no whole-image integer copy
     is made and the conversion runs on all threads.  Rows with the Up filter,
     deflated in strips of :data:`STRIP` bytes by up to
     :func:`holo2d.threads.num_threads` threads, one IDAT chunk per strip,

@@ -15,7 +15,7 @@ import numpy as np
 
 from holo2d.errors import InputError
 from holo2d.io import atomic_path, check_output_path
-from holo2d.io import quantise as _quantise
+from holo2d.levels import quantise as _quantise
 
 #: video file suffix -> FFmpeg container
 _CONTAINERS = {".mp4": "mp4", ".mov": "mov", ".m4v": "mp4", ".mkv": "matroska", ".avi": "avi",

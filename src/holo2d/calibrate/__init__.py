@@ -71,15 +71,14 @@ Method
 
 Stages (one module each): :mod:`.candidates` (1-3), :mod:`.refine` (4),
 :mod:`.offset` (5), :mod:`.inversion` (6), :mod:`.aperture` (the lens
-aperture), :mod:`.confidence`; :mod:`.pipeline` runs them, :mod:`.cli` is
-``holo2d calibrate``.
+aperture), :mod:`.confidence`; :mod:`.pipeline` runs them; ``holo2d calibrate`` is
+:mod:`holo2d.cli_calibrate`.
 
 The camera returned uses float centres (SPEC §2): pitch, offset and rotation
 are not rounded; :func:`holo2d.camera.light_field` resamples the complete
 micro-images once on that grid.  Coordinates follow SPEC §1 (continuous,
 pixel centres at ``i + 0.5``).
 """
-from holo2d.calibrate.cli import calibrate_command
 from holo2d.calibrate.pipeline import Calibration, calibrate
 
-__all__ = ["Calibration", "calibrate", "calibrate_command"]
+__all__ = ["Calibration", "calibrate"]

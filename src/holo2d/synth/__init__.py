@@ -15,7 +15,7 @@ depth-edge masks (:func:`depth_edge_mask`) follow from the same layers.
 Plenoptic 1.0 raws (micro-lenses in the image plane, each micro-image an
 image of the pupil) with their ground truth come from :func:`plenoptic1_raw`.
 
-The command line is ``holo2d synth SCENE -o DIR`` (:func:`synth_command`).
+The command line is ``holo2d synth SCENE -o DIR`` (:mod:`holo2d.cli_synth`).
 """
 from holo2d.synth.render import (BAYER_PATTERN, area_average, depth_edge_mask, extent,
                                  ground_truth, patch_size_map, preprocessed_shape, render_raw)
@@ -28,12 +28,5 @@ from holo2d.synth.synthetic import (DEFAULT_MICRO_IMAGES, DEFAULT_PITCH, Synthet
 __all__ = ["Layer", "Scene", "SCENES", "SceneBuilder", "build_scene", "scene_names",
            "render_raw", "ground_truth", "patch_size_map", "depth_edge_mask", "extent",
            "preprocessed_shape", "area_average", "BAYER_PATTERN", "Synthetic", "synthesize",
-           "default_shape", "DEFAULT_PITCH", "DEFAULT_MICRO_IMAGES", "synth_command",
+           "default_shape", "DEFAULT_PITCH", "DEFAULT_MICRO_IMAGES",
            "Plenoptic1", "plenoptic1_raw"]
-
-
-def __getattr__(name):  # the click command, loaded on first use
-    if name == "synth_command":
-        from holo2d.synth.cli import synth_command
-        return synth_command
-    raise AttributeError(f"module 'holo2d.synth' has no attribute {name!r}")
