@@ -172,7 +172,8 @@ def _compile_notice():
 
 def render(lf: LightField, method: str = DEFAULT, *, pov=(0.0, 0.0), patch=None,
            height: int | None = None, fit: str = "crop", patch_map: bool = False,
-           exposure: float = 1.0, flip: str | None = None, **options) -> Extraction:
+           exposure: float = 1.0, flip: str | None = None, focus: float | None = None,
+           dof: float | None = None, **options) -> Extraction:
     """Run one method on a 4D view and condition the result (SPEC §6).
 
     Parameters
@@ -199,6 +200,10 @@ def render(lf: LightField, method: str = DEFAULT, *, pov=(0.0, 0.0), patch=None,
     flip : {None, 'h', 'v'}
         Mirror the output left-right (``'h'``) or top-bottom (``'v'``), for
         mirrored captures.
+    focus, dof : float, optional
+        Depth of field (SPEC §3, :func:`holo2d.render.dof.render_dof`): the
+        patch size in focus (default the map's median) and the aperture
+        ``A``; needs a method with a patch-size map.  None or 0: all in focus.
     **options
         Method parameters (``aperture``, ``views``, ``drift``, ...).
     """
@@ -206,12 +211,19 @@ def render(lf: LightField, method: str = DEFAULT, *, pov=(0.0, 0.0), patch=None,
     params = check_options(method, patch, **options)
     pov = (float(pov[0]), float(pov[1]))
     pmap = None
+    if dof and not m.has_patch_map:
+        raise InputError(f"--dof needs a patch-size map, which method '{method}' has not; "
+                         "use rpbe, dapbe, dme or dbe")
     with _compile_notice():
-        if m.has_patch_map and patch_map:
+        if m.has_patch_map and (patch_map or dof):
             res = m.func(lf, pov=pov, out_height=height, return_intermediates=True, **params)
             image, pmap = res.image, res.patch_map
         else:
             image = m.func(lf, pov=pov, out_height=height, **params)
+        if dof:
+            from holo2d.render.dof import render_dof
+            image = render_dof(lf, image, pmap, focus, dof, pov)
+        pmap = pmap if patch_map else None
     x0, y0, x1, y1 = lf.extent
     if height is None and image.shape[0] > lf.shape[0]:
         height = int(lf.shape[0])      # native, but never taller than the raw

@@ -328,6 +328,10 @@ def _first_image(raw):
 @click.option("--patch-map", type=click.Path(dir_okay=False),
               help="Write the patch-size map: X.png (colour, at the output's size, with a "
                    "scale) and X.npy (the numbers, one per micro-image); give either name.")
+@click.option("--focus", type=float, help="Depth of field: the patch size M in focus "
+              "[default: the median of the patch-size map].")
+@click.option("--dof", type=click.FloatRange(min=0), help="Depth of field: aperture A, a point "
+              "of patch size M blurs by a disc of A*|M - focus| samples; 0 = all in focus.")
 @click.option("--stereo", type=float, help="Write a left/right pair BASELINE samples apart.")
 @click.option("--side-by-side", is_flag=True, help="With --stereo: also a side-by-side image.")
 @click.option("--anaglyph", is_flag=True, help="With --stereo: also a red-cyan anaglyph.")
@@ -351,7 +355,7 @@ def _first_image(raw):
 @common_options
 def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, rotation, grid,
             inverted, rotate180, crop, pov, patch, shift, aperture, bayer, height, fit, bits,
-            exposure, flip, patch_map, stereo, side_by_side, anaglyph, zero_parallax, views,
+            exposure, flip, patch_map, focus, dof, stereo, side_by_side, anaglyph, zero_parallax, views,
             view_step, fps, crf, save_camera, white, overwrite):
     """Extract 2D image(s) from a holoscopic image RAW.
 
@@ -422,6 +426,10 @@ def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, r
         from holo2d.io import check_new, check_output_path
         check_output_path(save_camera, [raw], suffixes=None)
         check_new(save_camera, overwrite)
+    if focus is not None and not dof:
+        raise InputError("--focus needs --dof A (the aperture); without it all is in focus")
+    if sequence and dof:
+        raise InputError("--dof works on single images; extract one frame to see it")
     if sequence:
         _extract_sequence(raw, out, method, optics, opts, pov_xy, patches, options, height,
                           fit, int(bits), stereo, grid_views, view_step,
@@ -452,7 +460,8 @@ def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, r
     from holo2d.progress import progress
     for (v_tag, v_pov, p), path in progress(outputs["views"], desc=method, unit="image"):
         ex = api.render(lf, method, pov=v_pov, patch=p, height=height, fit=fit,
-                        patch_map=bool(patch_map), exposure=gain, flip=flip, **options)
+                        patch_map=bool(patch_map), exposure=gain, flip=flip, focus=focus,
+                        dof=dof, **options)
         results.append((path, ex.image))
         if ex.patch_map is not None and pmap is None:
             pmap = ex.patch_map

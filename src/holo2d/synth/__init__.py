@@ -5,7 +5,8 @@ renders its own: a layered scene (textures in the virtual-image plane X, each
 with a coverage mask and a patch size ``M``) is imaged by a focused-plenoptic
 camera model (:func:`render_raw`), and the all-in-focus ground truth
 (:func:`ground_truth`), the patch-size maps (:func:`patch_size_map`) and
-depth-edge masks (:func:`depth_edge_mask`) follow from the same layers.
+depth-edge masks (:func:`depth_edge_mask`) follow from the same layers, and so
+does the depth-of-field reference (:func:`dof_ground_truth`).
 
 >>> from holo2d.synth import synthesize
 >>> s = synthesize("three_planes")            # 10 x 8 micro-images, pitch 36
@@ -20,6 +21,7 @@ The command line is ``holo2d synth SCENE -o DIR`` (:func:`synth_command`).
 from holo2d.synth.render import (BAYER_PATTERN, area_average, depth_edge_mask, extent,
                                  ground_truth, patch_size_map, preprocessed_shape, render_raw)
 from holo2d.synth.plenoptic1 import Plenoptic1, plenoptic1_raw
+from holo2d.synth.dof import dof_ground_truth
 from holo2d.synth.layers import Layer, Scene
 from holo2d.synth.catalogue import SCENES, SceneBuilder, build_scene, scene_names
 from holo2d.synth.synthetic import (DEFAULT_MICRO_IMAGES, DEFAULT_PITCH, Synthetic,
@@ -29,7 +31,7 @@ __all__ = ["Layer", "Scene", "SCENES", "SceneBuilder", "build_scene", "scene_nam
            "render_raw", "ground_truth", "patch_size_map", "depth_edge_mask", "extent",
            "preprocessed_shape", "area_average", "BAYER_PATTERN", "Synthetic", "synthesize",
            "default_shape", "DEFAULT_PITCH", "DEFAULT_MICRO_IMAGES", "synth_command",
-           "Plenoptic1", "plenoptic1_raw"]
+           "Plenoptic1", "plenoptic1_raw", "dof_ground_truth"]
 
 
 def __getattr__(name):  # the click command, loaded on first use

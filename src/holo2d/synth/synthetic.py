@@ -75,6 +75,13 @@ class Synthetic:
         see :func:`holo2d.synth.patch_size_map`."""
         return patch_size_map(self.scene, self.camera, self.shape, pov, per, out_height)
 
+    def dof_gt(self, focus: float, aperture: float, pov=(0, 0),
+               out_height: int | None = None) -> np.ndarray:
+        """Depth-of-field ground truth, see :func:`holo2d.synth.dof_ground_truth`."""
+        from holo2d.synth.dof import dof_ground_truth
+        return dof_ground_truth(self.scene, self.camera, self.shape, focus, aperture, pov,
+                                out_height)
+
     def edges(self, pov=(0, 0), width: float = 2.0, out_height: int | None = None) -> np.ndarray:
         """Depth-edge mask, see :func:`holo2d.synth.depth_edge_mask`."""
         return depth_edge_mask(self.scene, self.camera, self.shape, pov, width, out_height)
