@@ -108,6 +108,8 @@ SUBCOMMANDS = {
               "The evaluation study of the thesis (chapters 5-6), rerunnable."),
     "acr": ("holo2d.acr.cli:acr_group",
             "Subjective ACR tests (ITU-T P.910, thesis §5.3) in a browser."),
+    "view": ("holo2d.view.cli:view_command",
+             "Explore RAW in the browser: method, focus, point of view, depth of field."),
     "batch": ("holo2d.batch:batch_command",
               "Extract many raws on Dask (local processes, or a cluster), resumable."),
 }
