@@ -75,8 +75,8 @@ def create_app(make_viewer, start: bool = True):
             raise HTTPException(503, "still analysing the raw")
         return loader.viewer
 
-    def params(method, focus, pov_x, pov_y, aperture, stereo, baseline):
-        return ViewParams(method, focus, pov_x, pov_y, aperture, stereo, baseline)
+    def params(method, focus, pov_x, pov_y, aperture, stereo, baseline, preview=False):
+        return ViewParams(method, focus, pov_x, pov_y, aperture, stereo, baseline, preview)
 
     common = dict(method=Query("default"), focus=Query(None), pov_x=Query(0.0),
                   pov_y=Query(0.0), aperture=Query(0.0), stereo=Query("none"),
@@ -116,9 +116,10 @@ def create_app(make_viewer, start: bool = True):
              pov_x: float = common["pov_x"], pov_y: float = common["pov_y"],
              aperture: float = common["aperture"], stereo: str = common["stereo"],
              baseline: float = common["baseline"], overlay: str = Query("none"),
-             format: str = Query("jpeg")):
+             format: str = Query("jpeg"), preview: bool = Query(False)):
         v = viewer()
-        p = params(method, focus, pov_x, pov_y, aperture, stereo, baseline)
+        p = params(method, focus, pov_x, pov_y, aperture, stereo, baseline,
+                   preview and format != "png")
         if overlay == "patch-map":
             image = _guard(lambda: v.patch_map_view(p))
         elif overlay == "grid":

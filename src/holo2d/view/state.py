@@ -43,6 +43,7 @@ class ViewParams:
     aperture: float = 0.0
     stereo: str = "none"          # none | anaglyph | side-by-side
     baseline: float = 4.0
+    preview: bool = False         # depth of field at half resolution: the quick first answer
 
     def checked(self, viewer: "Viewer") -> "ViewParams":
         if self.method not in METHODS:
@@ -58,7 +59,7 @@ class ViewParams:
         # the numbers the command line carries (printed with %g): the same pixels
         g = lambda v: None if v is None else float(f"{float(v):g}")  # noqa: E731
         return ViewParams(self.method, g(self.focus), g(self.pov_x), g(self.pov_y),
-                          g(self.aperture), self.stereo, g(self.baseline))
+                          g(self.aperture), self.stereo, g(self.baseline), bool(self.preview))
 
 
 class Viewer:
@@ -159,7 +160,10 @@ class Viewer:
         if p.aperture > 0 and pm is not None:
             pix = self.pixel_map(method, pov)
             scale = image.shape[0] / output_shape(self.lf)[0]
-            image = depth_of_field(image, pix, self.focus_of(p), p.aperture, scale=scale)
+            if p.preview and min(image.shape[:2]) >= 64:
+                image = _half_dof(image, pix, self.focus_of(p), p.aperture, scale)
+            else:
+                image = depth_of_field(image, pix, self.focus_of(p), p.aperture, scale=scale)
         x0, y0, x1, y1 = self.lf.extent
         image = condition(image, self.height, (x1 - x0) / (y1 - y0), "crop")
         if self.gain != 1.0:
@@ -224,6 +228,23 @@ class Viewer:
             args += ["--stereo", f"{p.baseline:g}",
                      "--anaglyph" if p.stereo == "anaglyph" else "--side-by-side"]
         return shlex.join(args)
+
+
+def _half_dof(image, pix, focus, aperture, scale):
+    """Depth of field computed at half resolution and scaled back: a quarter of the work.
+
+    The page shows it while the full-resolution view (the one downloads and
+    the command line reproduce) is rendered.
+    """
+    from holo2d.render.dof import depth_of_field
+
+    h, w = (image.shape[0] // 2) * 2, (image.shape[1] // 2) * 2
+    small = image[:h, :w].reshape(h // 2, 2, w // 2, 2, *image.shape[2:]).mean((1, 3))
+    pm = pix[:h:2, :w:2]
+    out = depth_of_field(small, pm, focus, aperture, scale=scale / 2)
+    full = image.copy()
+    full[:h, :w] = np.repeat(np.repeat(out, 2, axis=0), 2, axis=1)
+    return full
 
 
 def _preview(image: np.ndarray, camera, height: int = DISPLAY_HEIGHT) -> np.ndarray:
