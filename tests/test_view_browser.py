@@ -190,7 +190,7 @@ def test_pov_method_overlay_and_stereo_change_the_image(page):
 
 
 def test_latency_of_focus_pov_and_aperture_changes(page):
-    """Measured, printed (the speed figures are benchmarks/bench_view.py's)."""
+    """Measured and printed, not held to the speed target (timing belongs in benchmarks)."""
     page.evaluate("window.__latencies = []")
     for control, value in (("aperture", 2), ("focus", 8), ("focus", 10), ("aperture", 3),
                            ("pov-x", 2), ("pov-y", 2), ("pov-x", 0), ("pov-y", 0),
