@@ -20,7 +20,7 @@ from holo2d.preprocess import preprocess
 
 __all__ = ["read", "prepare", "extract", "render", "check_options", "Extraction", "view_povs",
            "detect_camera", "anaglyph", "zero_parallax_shift", "uncertainty_warning",
-           "warn_if_uncertain", "UNCERTAIN"]
+           "warn_if_uncertain", "warn_if_contradicted", "UNCERTAIN"]
 
 log = logging.getLogger("holo2d")
 
@@ -91,6 +91,14 @@ def warn_if_uncertain(result) -> None:
         log.warning("%s", text)
 
 
+def warn_if_contradicted(result) -> None:
+    """Log the one-line warning of a given pitch that the raw contradicts (it is still used)."""
+    bad = result.diagnostics.get("contradicted")
+    if bad:
+        log.warning("warning: the given pitch %.3f px does not fit the raw, which shows %.3f px; "
+                    "the given pitch is used (check --pitch / the camera file)", bad["pitch_x"], bad["measured"])
+
+
 def detect_camera(image: np.ndarray, given=None, white=None) -> Camera:
     """The micro-lens grid of ``image`` by :func:`holo2d.calibrate.calibrate`, logged.
 
@@ -110,6 +118,7 @@ def detect_camera(image: np.ndarray, given=None, white=None) -> Camera:
         log.info("camera given: %s; detected: %s", ", ".join(d["given"]),
                  ", ".join(d["detected"]) or "nothing")
     log.info("detected camera: %s (confidence %.2f)", cal.camera.to_dict(), cal.confidence)
+    warn_if_contradicted(cal)
     warn_if_uncertain(cal)
     alt = d.get("family", {}).get("alternative")
     if cal.confidence < UNCERTAIN and alt:

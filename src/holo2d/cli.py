@@ -226,7 +226,7 @@ def _camera_from_options(o):
     from holo2d import api
     from holo2d.camera import Camera
     geometry = {k: o[k] for k in ("pitch", "pitch_x", "pitch_y", "offset", "rotation", "grid",
-                                  "inverted", "rotate180", "crop") if o[k] not in (None, False)}
+                                  "inverted", "rotate180", "crop") if o[k] is not None and o[k] is not False}
     if o.get("inverted") is False:
         geometry["inverted"] = False           # --upright is given too
     given = {}
@@ -261,6 +261,7 @@ def _camera_from_options(o):
         raise InputError("--pitch-y needs --pitch-x (or --pitch); or give none and let holo2d "
                          "detect the grid")
     if all(k in given for k in ("pitch_x", "offset_x", "rotation", "grid", "inverted")) and not o.get("white"):
+        log.info("camera given: %s; detected: nothing", ", ".join(f"{k} {given[k]}" for k in sorted(given)))
         return Camera.from_dict(given)
     image = _first_image(o["raw"])
     white = api.read(o["white"]) if o.get("white") else None

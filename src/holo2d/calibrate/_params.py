@@ -78,3 +78,9 @@ _RIVAL_MARGIN = 6.0
 #: a rival with this support, and at least _RIVAL_CLOSE of the lens lattice's, makes the grid ambiguous
 _RIVAL_MIN = 8.0
 _RIVAL_CLOSE = 0.5
+#: tiles' phases this alike (coherence, :func:`holo2d.calibrate.fit.fit_lattice`) show the lens
+#: lattice; below it a given lattice does not fit the raw (25 tiles of a lattice 2-10 % off:
+#: 0.34-0.37; the right lattice on our synthetic raws: 0.65-0.93)
+_FIT_COHERENT = 0.5
+#: relative difference of a given pitch and the detected one that contradicts it
+_CONTRADICTED = 2e-3

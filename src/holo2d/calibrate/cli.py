@@ -58,6 +58,7 @@ def calibrate_command(raw, as_json, white, save_camera, pitch, grid, rotation, i
     if given:
         log.info("given: %s; detected: %s", ", ".join(d["given"]), ", ".join(d["detected"]))
     log.info("calibration diagnostics: %s", json.dumps(d, default=float))
+    api.warn_if_contradicted(result)
     api.warn_if_uncertain(result)
     alt = d.get("family", {}).get("alternative")
     if result.confidence < api.UNCERTAIN and alt:

@@ -10,15 +10,33 @@ import numpy as np
 
 from holo2d.camera import Camera
 from holo2d.errors import InputError
-from holo2d.calibrate._params import _GAP_DARK, MIN_SIDE, _ALT_ROTATION, _PEAK_MIN, _RIVAL_CLOSE
-from holo2d.calibrate.candidates import _candidate, _central, _dominant_lattice, _ranked
-from holo2d.calibrate.confidence import _ambiguity, _coarser_rival, _confidence, _family_factor, _rivals
-from holo2d.calibrate.inversion import _neighbour_shift
+from holo2d.calibrate._params import (_GAP_DARK, MIN_SIDE, _ALT_ROTATION, _CONTRADICTED, _FIT_COHERENT, _PEAK_MIN,
+                                      _RIVAL_CLOSE)
 from holo2d.calibrate.aperture import aperture_model
 from holo2d.calibrate.lattice import _camera_params, _canonical, _directions, _grid_angle, _lattice, _recip
-from holo2d.calibrate.offset import _centre, _offset
-from holo2d.calibrate.refine import _refined
-from holo2d.calibrate.spectra import _block_gray, _log
+
+#: the detection stages, imported on first use (a given lattice needs none of them, nor the
+#: spectral libraries they import); module attributes, so that tests can replace them
+_STAGES = {"_candidate": "candidates", "_central": "candidates", "_dominant_lattice": "candidates",
+           "_ranked": "candidates", "_ambiguity": "confidence", "_coarser_rival": "confidence",
+           "_confidence": "confidence", "_family_factor": "confidence", "_rivals": "confidence",
+           "_neighbour_shift": "inversion", "_centre": "offset", "_offset": "offset",
+           "_refined": "refine", "_block_gray": "spectra", "_log": "spectra"}
+
+
+def _load_stages() -> None:
+    import importlib
+    g = globals()
+    for name, mod in _STAGES.items():
+        if name not in g:
+            g[name] = getattr(importlib.import_module("holo2d.calibrate." + mod), name)
+
+
+def __getattr__(name):
+    if name in _STAGES:
+        _load_stages()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -175,11 +193,18 @@ def calibrate(image, white=None, given=None) -> Calibration:
     diag: dict = {"shape": [h, w], "given": sorted(prior)}
     # NaN, infinity and constant images are refused on a sparse sample (cheap);
     # the block-averaged image below sees every pixel again
-    sample = _block_gray(src[::max(1, h // 512), ::max(1, w // 512)], 1)
+    sample = src[::max(1, h // 512), ::max(1, w // 512)]
+    sample = (sample if sample.ndim == 2 else sample.mean(axis=2)).astype(np.float64)
     if not np.isfinite(sample).all():
         raise InputError("image contains NaN or infinite values; replace them before calibration")
     if float(sample.max() - sample.min()) <= 1e-6 * max(1.0, float(np.abs(sample).max())):
         raise InputError("the image is constant: it shows no micro-lens structure to calibrate from")
+
+    if {"pitch_x", "rotation", "grid"} <= set(prior):
+        # the lattice is given: nothing of it is re-detected, the offset (where missing) is one
+        # fit of the tiles' phases at that lattice
+        return _on_the_given_lattice(a, src, prior, raw_shape, diag, t_start)
+    _load_stages()
 
     # ---- 1-3. dominant lattice (lens or content repeat), cut map, lens scale
     families = _dominant_lattice(src)
@@ -362,6 +387,97 @@ def calibrate(image, white=None, given=None) -> Calibration:
     return Calibration(camera=cam, confidence=conf, diagnostics=diag)
 
 
+def _given_pitches(prior: dict, grid: str):
+    """Pitch x and y of the prior (``pitch_y`` from the grid where not given)."""
+    px = float(prior["pitch_x"])
+    return px, float(prior.get("pitch_y", px * (math.sqrt(3) / 2 if grid == "hex" else 1.0)))
+
+
+def _on_the_given_lattice(a, src, prior: dict, raw_shape, diag: dict, t_start: float) -> Calibration:
+    """The calibration where pitch, rotation and grid are given: used as they are.
+
+    The offset, where it is not given, is measured by :func:`holo2d.calibrate.fit.fit_lattice`
+    at the given lattice (the lens structure of tiles spread corner to corner); the inversion
+    and the aperture, where not given, as in the full detection.  Where the tiles' phases do
+    not line up (coherence below :data:`_FIT_COHERENT`: the lattice drifts by cycles across
+    the image), the pitch is detected without the given one, and one that differs by more
+    than :data:`_CONTRADICTED` is reported (``diagnostics["contradicted"]``, both values);
+    the given pitch is still used.  The confidence is the agreement of the tiles' phases and
+    of the known signs at the centre (:func:`_fit_confidence`).
+    """
+    from holo2d.preprocess import complete_window
+    grid = prior["grid"]
+    px, py = _given_pitches(prior, grid)
+    rot = float(prior["rotation"])
+    h, w = a.shape[:2]
+    conf = 1.0
+    t0 = time.perf_counter()
+    if "offset_x" in prior:
+        c = (float(prior["offset_x"]), float(prior["offset_y"]))
+        diag["offset_from"] = "given"
+    else:
+        from holo2d.calibrate.fit import fit_lattice
+        r = fit_lattice(src, px, py, rot, grid, lattice="held")
+        c = r["offset"]
+        diag["offset_from"] = "lattice fit"
+        diag["fit"] = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in r.items() if k != "offset"}
+        conf = _fit_confidence(r)
+        if r["coherence"] < _FIT_COHERENT:
+            # the tiles' phases do not line up: the raw's own pitch, from a detection without it
+            rest = {k: v for k, v in prior.items() if k not in ("pitch_x", "pitch_y", "crop", "rotate180")}
+            try:
+                mp = calibrate(a, given=rest).camera.pitch_x
+            except InputError:
+                mp = float("nan")
+            if not abs(mp / px - 1.0) <= _CONTRADICTED:
+                diag["contradicted"] = {"pitch_x": round(px, 4), "measured": round(mp, 4),
+                                        "coherence": round(r["coherence"], 3)}
+    cam = Camera(pitch_x=px, pitch_y=py, offset_x=float(c[0]), offset_y=float(c[1]), rotation=rot, grid=grid)
+    k0, l0, _, _ = cam.complete_range((h, w))
+    ox, oy = cam.centre(k0, l0)
+    cam = cam.replace(offset_x=ox, offset_y=oy)
+    t1 = time.perf_counter()
+    if "inverted" in prior:
+        cam = cam.replace(inverted=bool(prior["inverted"]))
+        shifts = None
+    else:
+        from holo2d.calibrate.inversion import _neighbour_shift as shift
+        shifts = globals().get("_neighbour_shift", shift)(a, cam)
+        m_est = float(np.mean([sft for sft, _ in shifts]))
+        cam = cam.replace(inverted=m_est > 0)
+        diag["disparity"] = {"M": round(abs(m_est), 3),
+                             "per_direction": [[round(x, 3), round(y, 3)] for x, y in shifts]}
+    t2 = time.perf_counter()
+    if "aperture_radius" in prior:
+        cam = cam.replace(aperture_radius=prior["aperture_radius"], vignetting=tuple(prior.get("vignetting", ())))
+        diag["aperture"] = {"from": "given"}
+    else:
+        radius, profile, ainfo = aperture_model(src, cam)
+        cam = cam.replace(aperture_radius=radius, vignetting=profile)
+        diag["aperture"] = ainfo
+    cam = cam.replace(crop=tuple(prior.get("crop", (0, 0, 0, 0))), rotate180=bool(prior.get("rotate180", False)))
+    cam = complete_window(cam, raw_shape)
+    up, down, left, right = cam.crop
+    diag["micro_images"] = list(cam.complete_range((raw_shape[0] - up - down, raw_shape[1] - left - right))[2:])
+    t3 = time.perf_counter()
+    diag["seconds"] = {"offset": round(t1 - t0, 3), "inversion": round(t2 - t1, 3),
+                       "aperture_crop": round(t3 - t2, 3), "total": round(t3 - t_start, 3)}
+    implied = set() if "pitch_y" in prior else {"pitch_y"}
+    diag["detected"] = [k for k in ("offset_x", "offset_y", "inverted", "aperture_radius", "vignetting")
+                        if k not in prior]
+    diag["implied"] = sorted(implied)
+    return Calibration(camera=cam, confidence=float(conf), diagnostics=diag)
+
+
+def _fit_confidence(fit: dict) -> float:
+    """The confidence of an offset fit: how alike the tiles' phases are and how well the known
+    signs fit the centre (0 at a coherence of :data:`_FIT_COHERENT` - 0.1, 1 from 0.1 above it;
+    1 from a sign margin of 0.5)."""
+    coh = float(np.clip((fit["coherence"] - _FIT_COHERENT + 0.1) / 0.2, 0.0, 1.0))
+    sign = float(np.clip(fit["sign_margin"] / 0.5, 0.0, 1.0))
+    return coh * sign
+
+
 def _of_grid(families, grid: str):
     """The candidate families of a given grid type; the strongest family turned into one
     (its row direction and period) where none is."""
@@ -463,6 +579,7 @@ def _on_the_discs(src: np.ndarray, cam: Camera, moveable: bool = True):
     centred), then the intensity's centre; the first whose mean micro-image
     shows a dark gap is taken (``moveable``).  Returns ``(camera, (radius, profile, info))``.
     """
+    _load_stages()
     found = aperture_model(src, cam)
     if found[0] is not None or not moveable:
         return cam, found
@@ -501,6 +618,7 @@ def _on_the_discs(src: np.ndarray, cam: Camera, moveable: bool = True):
 def _gaps_on(src: np.ndarray, sp: np.ndarray, R: np.ndarray, grid: str, bp: int, origin) -> bool:
     """Whether the cells of lattice ``R`` (block px of ``sp``, the refinement's window at
     ``origin`` px) show dark gaps (:func:`aperture_model`), centred by the intensity's phases."""
+    _load_stages()
     px, py, rot = _camera_params(R, grid)
     c = _centre(sp, _recip(R), 0.0) * bp + np.asarray(origin, float)
     try:

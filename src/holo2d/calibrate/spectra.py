@@ -7,10 +7,25 @@ import math
 import numpy as np
 import scipy.fft as sfft
 from scipy import ndimage as ndi
-from scipy.signal.windows import tukey
 
 from holo2d.calibrate._params import _LOG_EPS, _TAPER
 from holo2d.calibrate.lattice import _first_shell, _fit_basis
+
+
+def tukey(n: int, alpha: float) -> np.ndarray:
+    """The Tukey (tapered cosine) window of ``n`` points, as ``scipy.signal.windows.tukey``
+    (symmetric; here so that the calibration does not import ``scipy.signal``)."""
+    if n <= 1:
+        return np.ones(max(n, 0))
+    if alpha <= 0:
+        return np.ones(n)
+    x = np.linspace(0.0, 1.0, n)
+    w = np.ones(n)
+    edge = alpha / 2.0
+    lo, hi = x < edge, x > 1.0 - edge
+    w[lo] = 0.5 * (1 + np.cos(np.pi * (2 * x[lo] / alpha - 1)))
+    w[hi] = 0.5 * (1 + np.cos(np.pi * (2 * x[hi] / alpha - 2 / alpha + 1)))
+    return w
 
 
 def _block_gray(a: np.ndarray, b: int) -> np.ndarray:
