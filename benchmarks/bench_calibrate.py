@@ -1,7 +1,27 @@
-"""Speed and accuracy of the automatic calibration (issues 6 and 16).
+"""Speed and accuracy of the automatic calibration.
 
 Run:  python benchmarks/bench_calibrate.py [--repeat N] [--sweep N] [--seed S] [--apertures]
-      [--circular N] [--dapbe] [--real] [--no-speed]
+      [--circular N] [--dapbe] [--real] [--no-speed] [--stages]
+
+* ``--stages``: three raws of :mod:`holo2d.synth` (the ``three_planes``
+  scene): 1296 x 864 and 6000 x 3996 hexagonal, pitch 32, circular
+  micro-images (radius 0.92 of half the pitch, vignetting 0.2, noise
+  0.01); 7200 x 5400 square, pitch 75 (vignetting 0.2, noise 0.01).  For
+  each: ``calibrate`` from the raw alone, with pitch, grid and rotation
+  given (the offset one fit of the tiles' phases; the inversion still
+  detected), and with the whole geometry given (inversion too); per run the stage times of ``diagnostics["seconds"]`` and
+  the largest distance, corner to corner, of a detected micro-image centre
+  from the true one.  Measured on the shared 2-core machine (load 4-10, so
+  the times are loose; each row is one run after the raw was decoded):
+
+  | raw | from the raw alone | pitch, grid, rotation given | whole geometry given |
+  |---|---|---|---|
+  | 1296 x 864 hex | 1.46 s (lattice 0.58, refine 0.84), 0.044 px | 0.33-0.47 s (offset fit 0.20-0.29, inversion 0.09-0.14), 0.031 px | 0.03-0.07 s |
+  | 6000 x 3996 hex | 4.21 s (lattice 2.14, refine 1.98), 0.138 px | 0.34-0.56 s (offset fit 0.21-0.40), 0.141 px | 0.03-0.06 s |
+  | 7200 x 5400 square | 1.40 s (lattice 0.51, refine 0.36, inversion and crop 0.34, aperture 0.19), 0.905 px | 0.74-1.17 s (offset fit 0.12-0.39, inversion 0.55-0.65), 0.289 px | 0.05-0.09 s |
+
+  Before the given-lattice path the middle column ran the whole detection
+  (the times of the first column).  From the raw alone nothing changed.
 
 * Speed: a 7240 x 5433 RGB raw (pitch 74.7, square, inverted, rotation
   0.4 degrees, vignetting 0.2, noise 0.01, the ``three_planes`` scene of
@@ -154,6 +174,46 @@ def sweep(cases, with_dapbe: bool = False, pitch_limit: float = 0.02, offset_lim
                   f"within 0.3 dB {sum(x <= 0.3 for x in ok)}/{len(ok)}")
 
 
+STAGE_RAWS = {
+    "1296x864 hex p32": (Camera(pitch_x=32.0, grid="hex", offset_x=13.7, offset_y=9.2, inverted=True),
+                         (864, 1296), dict(aperture=0.92, vignetting=0.2, noise=0.01)),
+    "6000x3996 hex p32": (Camera(pitch_x=32.0, grid="hex", offset_x=21.3, offset_y=5.4, inverted=True),
+                          (3996, 6000), dict(aperture=0.92, vignetting=0.2, noise=0.01)),
+    "7200x5400 square p75": (Camera(pitch_x=75.0, offset_x=30.2, offset_y=41.7, inverted=True),
+                             (5400, 7200), dict(vignetting=0.2, noise=0.01)),
+}
+
+
+def worst_centre(found: Camera, true: Camera, shape) -> float:
+    """Largest distance (px), over the true micro-image centres, to ``found``'s nearest centre."""
+    import math
+    f = found.replace(crop=(0, 0, 0, 0), offset_x=found.offset_x + found.crop[2],
+                      offset_y=found.offset_y + found.crop[0])
+    tc = true.centres(shape).reshape(-1, 2)
+    t = math.radians(f.rotation)
+    R = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+    A = R @ np.array([[f.pitch_x, f.pitch_x / 2 if f.grid == "hex" else 0.0], [0.0, f.pitch_y]])
+    d = tc - np.array([f.offset_x, f.offset_y])
+    n = np.round(np.linalg.solve(A, d.T)).T
+    return float(np.max(np.hypot(*(d - (A @ n.T).T).T)))
+
+
+def stages() -> None:
+    """The three raws of ``--stages``: stage times and the worst centre per way of calling."""
+    from holo2d.synth import synthesize
+    for name, (cam, shape, opts) in STAGE_RAWS.items():
+        s = synthesize("three_planes", camera=cam, shape=shape, supersample=1, seed=3, **opts)
+        lattice = {"pitch": cam.pitch_x, "grid": cam.grid, "rotation": cam.rotation}
+        whole = dict(lattice, offset_x=cam.offset_x, offset_y=cam.offset_y, inverted=cam.inverted)
+        for label, given in (("raw alone", None), ("lattice given", lattice), ("whole geometry", whole)):
+            t = time.perf_counter()
+            cal = calibrate(s.raw, given=given)
+            dt = time.perf_counter() - t
+            print(f"{name:22s} {label:15s} {dt:6.3f} s  worst centre {worst_centre(cal.camera, cam, shape):.3f} px  "
+                  f"confidence {cal.confidence:.2f}  stages {cal.diagnostics['seconds']}", flush=True)
+        del s
+
+
 def real() -> None:
     """The real images of the calibration checks: camera, confidence, aperture radius, time."""
     import json
@@ -189,6 +249,7 @@ def main(argv=None):
     ap.add_argument("--apertures", action="store_true", help="with --sweep: circular micro-images in half the raws")
     ap.add_argument("--circular", type=int, default=0, help="N raws of the circular hexagonal class")
     ap.add_argument("--real", action="store_true", help="the real images: camera, aperture radius, time")
+    ap.add_argument("--stages", action="store_true", help="stage times on three synthetic raws (1 to 39 Mpx)")
     args = ap.parse_args(argv)
     if not args.no_speed:
         speed(args.repeat)
@@ -198,6 +259,8 @@ def main(argv=None):
         sweep(circular_cases(args.circular, seed=args.seed), args.dapbe, pitch_limit=0.05)
     if args.real:
         real()
+    if args.stages:
+        stages()
 
 
 if __name__ == "__main__":
