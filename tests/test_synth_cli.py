@@ -60,6 +60,19 @@ def test_options_reach_the_renderer(tmp_path):
     assert meta["scene_options"] == {"n_layers": 3} and len(meta["layers"]) == 3
 
 
+def test_lens_types_reach_the_renderer_and_the_camera(tmp_path):
+    out = tmp_path / "mf"
+    assert run(["plane", "-o", str(out), "--grid", "hex", "--micro-images", "5x4", "--supersample", "2",
+                "--lens-types", "6,9,12"]) == 0
+    cam = Camera.load(out / "camera.toml")
+    assert [t.focus_patch for t in cam.lens_types] == [6.0, 9.0, 12.0]
+    assert [t.offset for t in cam.lens_types] == [(0, 0), (1, 0), (2, 0)]
+    ref = synthesize("plane", camera=cam, micro_images=(5, 4), supersample=2)
+    np.testing.assert_allclose(read_image(out / "raw.png"), ref.raw, atol=1 / 65535)
+    plain = synthesize("plane", camera=cam.replace(lens_types=()), micro_images=(5, 4), supersample=2)
+    assert np.abs(ref.raw - plain.raw).mean() > 0.005
+
+
 def test_list_and_help(capsys):
     assert run(["--list"]) == 0
     text = capsys.readouterr().out
@@ -84,6 +97,8 @@ def test_list_and_help(capsys):
     ["plane", "-o", "{d}", "--pov", "40,0"],
     ["plane", "-o", "{d}", "--set", "colour=1"],
     ["plane", "-o", "{d}", "--gray", "--bayer"],
+    ["plane", "-o", "{d}", "--grid", "hex", "--lens-types", "6,9"],
+    ["plane", "-o", "{d}", "--grid", "hex", "--lens-types", "6,-9,12"],
     ["plane", "-o", "{f}"],
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys, args):

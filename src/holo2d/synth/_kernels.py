@@ -146,6 +146,18 @@ def _solve_m(i, bx, by, qx, qy, lf, li, mbuf, m0):
 
 
 @njit(cache=True, inline="always")
+def _colour(hx, hy, cam, ncolour):
+    """Sub-lattice of the cell centred at grid position (hx, hy) (the cell centre minus
+    the offset, rotated into grid axes): :func:`holo2d.camera.lens_colour`."""
+    l = int(math.floor(hy / cam[3] + 0.5))
+    shift = 0.5 * cam[2] if (cam[6] != 0.0 and (l & 1) == 1) else 0.0
+    k = int(math.floor((hx - shift) / cam[2] + 0.5))
+    if cam[6] != 0.0:
+        return (k + 2 * (l & 1)) % ncolour
+    return (k + (ncolour - 1) * l) % ncolour
+
+
+@njit(cache=True, inline="always")
 def _cell(sx, sy, cam):
     """Centre (cx, cy) of the cell holding s, and s - c in grid coordinates."""
     rx = sx - cam[0]
@@ -231,8 +243,13 @@ def _axis_table(n, start, ss, off, pitch):
 # from another compile); SPEC §6 asks for the same output from the same input.  It costs
 # about a fifth more time on hexagonal grids.
 @njit(cache=True, parallel=True)
-def render_kernel(out, x0, y0, ss, cam, lf, li, tex, abuf, cbuf, mbuf, vig, aper, ax, ay):
+def render_kernel(out, x0, y0, ss, cam, lf, li, tex, abuf, cbuf, mbuf, vig, aper, ax, ay,
+                  colour=-1, ncolour=1):
     """Render the sensor image ``out[r, c, :]`` (pixel (c, r) spans x0 + c .. x0 + c + 1).
+
+    ``colour >= 0``: only the sub-samples of cells of that sub-lattice (of
+    ``ncolour``, :func:`holo2d.camera.lens_colour`) are shaded, the others add
+    nothing, so one render per lens type sums to the multi-focus image.
 
     ``ss x ss`` samples per pixel on a regular sub-grid (box filter of the
     pixel area); ``vig`` and ``aper`` weight a sample by its normalised radius
@@ -286,6 +303,12 @@ def render_kernel(out, x0, y0, ss, cam, lf, li, tex, abuf, cbuf, mbuf, vig, aper
                         dx = sx - cx
                         dy = sy - cy
                     wgt = inv
+                    if colour >= 0:
+                        ex = cx - cam[0]
+                        ey = cy - cam[1]
+                        if _colour(cam[4] * ex + cam[5] * ey, -cam[5] * ex + cam[4] * ey,
+                                   cam, ncolour) != colour:
+                            continue
                     if shaped:
                         rho2 = (gdx / ax) ** 2 + (gdy / ay) ** 2
                         if aper > 0.0 and rho2 > aper2:

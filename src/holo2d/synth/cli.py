@@ -67,6 +67,7 @@ Examples:
   holo2d synth three_planes -o scene/
   holo2d synth slanted -o s/ --pitch 35.5 --inverted --noise 0.01 --seed 3
   holo2d synth random -o r/ --grid hex --rotation 2 --bayer --vignetting 0.3 --shape 720x540
+  holo2d synth random -o mf/ --grid hex --pitch 32,27.7128 --aperture 0.95 --lens-types 6,9,12
   holo2d extract scene/raw.png -o out.png --camera scene/camera.toml
 """)
 @click.argument("scene", required=False)
@@ -89,6 +90,9 @@ Examples:
 @click.option("--aperture", default="0", show_default=True, help="Circular micro-images: radius / half pitch (0 = off).")
 @click.option("--defocus", default="0", show_default=True, help="Blur sigma in samples per sample of |M - focus|.")
 @click.option("--focus", default=None, metavar="M", help="In-focus patch size (default mid-range).")
+@click.option("--lens-types", default=None, metavar="M1,M2,M3",
+              help="Multi-focus micro-lenses: the focus patch size of each type, one type per "
+                   "sub-lattice (hex: 3 types); thin-lens disc of |M - Mt| samples.")
 @click.option("--supersample", default="4", show_default=True, help="Sub-samples per pixel and axis.")
 @click.option("--seed", default="0", show_default=True, help="Seed of the random scene and the noise.")
 @click.option("--pov", default="0,0", show_default=True, metavar="X,Y", help="Point of view of gt.png and the patch maps.")
@@ -99,14 +103,14 @@ Examples:
 @click.option("-y", "--overwrite", is_flag=True, help="Replace the files of an earlier run in DIR.")
 @common_options
 def synth_command(scene, out, list_scenes, pitch, grid, inverted, rotation, offset, shape, micro_images,
-                  border, noise, poisson, bayer, vignetting, aperture, defocus, focus, supersample, seed,
+                  border, noise, poisson, bayer, vignetting, aperture, defocus, focus, lens_types, supersample, seed,
                   pov, gt_height, gray, scene_set, overwrite):
     """Render a synthetic holoscopic SCENE with its ground truth into DIR.
 
     Writes raw.png (16-bit raw image), gt.png (all-in-focus ground truth at
     the PoV), patch_map.npy (patch size per micro-image, L x K), patch_map.png
     (the per-pixel patch-size map, colour-coded), camera.toml (the true
-    geometry) and scene.json (every option).
+    geometry, with its lens types) and scene.json (every option).
     """
     if list_scenes:
         width = max(len(n) for n in SCENES)
@@ -129,6 +133,9 @@ def synth_command(scene, out, list_scenes, pitch, grid, inverted, rotation, offs
               "rotation": _number("rotation", rotation)}
     if offset is not None:
         cam_kw["offset_x"], cam_kw["offset_y"] = _pair("offset", offset)
+    if lens_types is not None:
+        focus_m = [_number("lens-types", v.strip(), positive=True) for v in str(lens_types).split(",")]
+        cam_kw["lens_types"] = [{"offset": (i, 0), "focus_patch": m} for i, m in enumerate(focus_m)]
     camera = Camera(**cam_kw)
     kw = {}
     if shape is not None:

@@ -34,14 +34,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage, sparse
+from scipy import ndimage, signal, sparse
 
-from holo2d.camera import Camera
+from holo2d.camera import Camera, lens_colour
 from holo2d.errors import InputError
 from holo2d.synth import _kernels
 from holo2d.synth.layers import Layer, Scene, pack
 
-__all__ = ["render_raw", "ground_truth", "patch_size_map", "depth_edge_mask",
+__all__ = ["render_raw", "disc_kernel", "ground_truth", "patch_size_map", "depth_edge_mask",
            "preprocessed_shape", "extent", "area_average", "area_matrix",
            "BAYER_PATTERN"]
 
@@ -116,20 +116,72 @@ def _gauss(img: np.ndarray, sx: float, sy: float) -> np.ndarray:
     return ndimage.gaussian_filter(img, sigma, mode="nearest").astype(np.float32)
 
 
-def _blur_layer(layer: Layer, sigma_of_m) -> Layer:
-    """The layer with its texture blurred by ``sigma_of_m(M) -> (sx, sy)`` X pixels.
+def disc_kernel(dx: float, dy: float | None = None, oversample: int = 8) -> np.ndarray:
+    """A normalised pillbox (uniform disc) of diameters ``(dx, dy)`` pixels.
+
+    The thin-lens defocus of a micro-lens (SPEC §2 ``lens_types``): every
+    pixel weighs the area of the disc it covers (``oversample`` sub-samples
+    per axis), so a disc narrower than a pixel is (nearly) the identity.
+
+    Examples
+    --------
+    >>> k = disc_kernel(3.0)
+    >>> k.shape, round(float(k.sum()), 6), bool(k[2, 2] > k[0, 0])
+    ((5, 5), 1.0, True)
+    """
+    dy = dx if dy is None else dy
+    rx, ry = max(float(dx), 0.0) / 2, max(float(dy), 0.0) / 2
+    if rx < 1e-3 or ry < 1e-3:
+        return np.ones((1, 1), np.float64)
+    nx, ny = int(math.ceil(rx - 0.5)), int(math.ceil(ry - 0.5))
+    o = int(oversample)
+    sub = (np.arange(o) + 0.5) / o - 0.5
+    xs = (np.arange(-nx, nx + 1)[:, None] + sub[None, :]).ravel()
+    ys = (np.arange(-ny, ny + 1)[:, None] + sub[None, :]).ravel()
+    inside = ((xs[None, :] / rx) ** 2 + (ys[:, None] / ry) ** 2) <= 1.0
+    k = inside.reshape(2 * ny + 1, o, 2 * nx + 1, o).sum(axis=(1, 3)).astype(np.float64)
+    if k.sum() == 0:  # pragma: no cover - a disc always covers its own centre
+        return np.ones((1, 1), np.float64)
+    return k / k.sum()
+
+
+def _disc(img: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    """``img`` convolved with :func:`disc_kernel` (border samples repeated)."""
+    k = disc_kernel(dx, dy)
+    if k.size == 1:
+        return img
+    py, px = k.shape[0] // 2, k.shape[1] // 2
+    pad = ((py, py), (px, px)) + ((0, 0),) * (img.ndim - 2)
+    big = np.pad(img, pad, mode="edge").astype(np.float64)
+    kk = k if img.ndim == 2 else k[..., None]
+    out = signal.fftconvolve(big, kk, mode="valid", axes=(0, 1))
+    return np.clip(out, 0.0, 1.0).astype(np.float32)
+
+
+def _blur_layer(layer: Layer, sigma_of_m, disc_of_m=None, step: float | None = None) -> Layer:
+    """The layer with its texture blurred by ``sigma_of_m(M) -> (sx, sy)`` X pixels
+    (Gaussian) and then by a disc of diameters ``disc_of_m(M) -> (dx, dy)`` X pixels.
 
     A layer of varying ``M`` gets a spatially varying blur: the texture is
-    blurred at a few levels of ``M`` and blended per texel by its own ``M``.
+    blurred at a few levels of ``M`` (6, or one per ``step`` of M) and blended
+    per texel by its own ``M``.
     """
+    sc = layer.scale
+
+    def blurred(m):
+        tex = _gauss(layer.texture, *(v / sc for v in sigma_of_m(m)))
+        if disc_of_m is not None:
+            tex = _disc(tex, *(v / sc for v in disc_of_m(m)))
+        return tex
+
     if not layer.varying:
-        sx, sy = sigma_of_m(layer.patch_size)
-        tex = _gauss(layer.texture, sx / layer.scale, sy / layer.scale)
+        tex = blurred(layer.patch_size)
     else:
         lo, hi = layer.m_range
-        n = 1 if hi - lo < 1e-3 else 6
+        n = 6 if step is None else max(6, int(math.ceil((hi - lo) / step)) + 1)
+        n = 1 if hi - lo < 1e-3 else n
         levels = np.linspace(lo, hi, n)
-        stack = [_gauss(layer.texture, *(v / layer.scale for v in sigma_of_m(m))) for m in levels]
+        stack = [blurred(m) for m in levels]
         if n == 1:
             tex = stack[0]
         else:
@@ -149,7 +201,11 @@ def _blur_layer(layer: Layer, sigma_of_m) -> Layer:
     return Layer(tex, layer.patch_size, layer.alpha, layer.origin, layer.scale, layer.name)
 
 
-def _prepare(scene: Scene, camera: Camera, supersample: int, defocus: float, focus, prefilter: bool):
+def _prepare(scene: Scene, camera: Camera, supersample: int, defocus: float, focus, prefilter: bool,
+             lens_focus: float | None = None):
+    """The scene's layers blurred for one render: anti-aliasing, the Gaussian
+    ``defocus`` about ``focus``, and, for a lens type focused at ``lens_focus``,
+    the thin-lens disc of ``|M - lens_focus|`` sensor samples (SPEC §2)."""
     mux, muy = camera.mu
     if focus is None:
         lo, hi = scene.m_range
@@ -164,7 +220,14 @@ def _prepare(scene: Scene, camera: Camera, supersample: int, defocus: float, foc
             out.append(math.hypot(aa, df))
         return tuple(out)
 
-    return [_blur_layer(l, sigma_of_m) for l in scene.layers], float(focus)
+    disc_of_m = None
+    if lens_focus is not None:
+        def disc_of_m(m):  # sensor diameter |M - M_t| -> X pixels
+            return tuple(abs(m - lens_focus) * mu / m for mu in (mux, muy))
+
+    layers = [_blur_layer(l, sigma_of_m, disc_of_m, step=None if lens_focus is None else 0.5)
+              for l in scene.layers]
+    return layers, float(focus)
 
 
 # --------------------------------------------------------------- raw rendering
@@ -206,7 +269,8 @@ def render_raw(scene: Scene, camera: Camera, shape, supersample: int = 4, *,
         Micro-lens defocus: a layer of patch size ``M`` is blurred by a
         Gaussian of ``defocus * |M - focus|`` sensor samples (sigma).
     focus : float, optional
-        The in-focus patch size; default the middle of the scene's M range.
+        The in-focus patch size of ``defocus``; default the middle of the
+        scene's M range.
     noise : float
         Standard deviation of additive Gaussian sensor noise (read noise).
     poisson : float, optional
@@ -232,6 +296,15 @@ def render_raw(scene: Scene, camera: Camera, shape, supersample: int = 4, *,
     ``defocus`` and ``prefilter`` is applied in the X plane (sensor sigma times
     ``mu / M``), per level of ``M`` for continuous-depth layers.
 
+    A camera with ``lens_types`` (SPEC §2, multi-focus) renders every
+    micro-image through its type's thin lens: a layer of patch size ``M`` seen
+    through a type focused at ``M_t`` is blurred by a disc (pillbox) of
+    diameter ``|M - M_t|`` sensor samples, i.e. ``|M - M_t| mu / M`` X
+    pixels, applied to the texture in X coordinates (per level of ``M``, in
+    steps of half a sample, for continuous-depth layers).  One render per type
+    shades only the sub-samples of that type's cells; the renders add.  The
+    ground truth stays all in focus.
+
     Examples
     --------
     >>> from holo2d.synth import SCENES
@@ -252,14 +325,23 @@ def render_raw(scene: Scene, camera: Camera, shape, supersample: int = 4, *,
         raise InputError(f"poisson must be a positive photon count, got {poisson!r}")
     if bayer and scene.channels != 3:
         raise InputError("a Bayer mosaic needs an RGB scene (drop --gray)")
-    layers, _ = _prepare(scene, camera, ss, float(defocus), focus, prefilter)
-    lf, li, tex, abuf, cbuf, mbuf, nc = pack(layers)
     up, down, left, right = camera.crop
     x0, y0 = (-right, -down) if camera.rotate180 else (-left, -up)
-    out = np.empty((h, w, nc), np.float32)
     ax, ay = _half_axes(camera)
-    _kernels.render_kernel(out, float(x0), float(y0), ss, _cam_array(camera), lf, li, tex, abuf, cbuf, mbuf,
-                           float(vignetting), float(aperture), ax, ay)
+    cam = _cam_array(camera)
+    types = camera.lens_types
+    # one render per lens type, each shading only its own sub-lattice's cells
+    passes = [(None, -1)] if not types else [
+        (t.focus_patch, int(lens_colour(*t.offset, camera.grid, len(types))) if len(types) > 1 else -1)
+        for t in types]
+    out = None
+    for lens_focus, colour in passes:
+        layers, _ = _prepare(scene, camera, ss, float(defocus), focus, prefilter, lens_focus)
+        lf, li, tex, abuf, cbuf, mbuf, nc = pack(layers)
+        part = np.empty((h, w, nc), np.float32)
+        _kernels.render_kernel(part, float(x0), float(y0), ss, cam, lf, li, tex, abuf, cbuf, mbuf,
+                               float(vignetting), float(aperture), ax, ay, colour, max(len(types), 1))
+        out = part if out is None else out + part
     if camera.rotate180:
         out = np.ascontiguousarray(out[::-1, ::-1])
     if bayer:
