@@ -337,8 +337,13 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
                       idx nacc, idx wpad, idx maxrows, idx maxw, float[:, :, ::1] out,
                       float[:, ::1] wsum, float[:, ::1] var, bint want_var,
                       const double[::1] gain, double gain_step, double gain_min,
-                      double cut, bint clip) noexcept nogil:
+                      double cut, bint clip, const double[:, :, ::1] mweight) noexcept nogil:
     """Output rows ``r0 <= i < r1``; ``S.acc`` is zero on entry and is left zero.
+
+    A non-empty ``mweight`` (P, L, K) scales every weight of micro-image
+    (l, k) of layer z by ``mweight[z, l, k]`` (multi-focus cameras: how sharp
+    its lens type is at that patch size, docs/rpbe.md); empty, the sums are
+    untouched.
 
     Layer ``z`` of the micro-images (``ps[z]``, ...) adds to its own set of
     sums, ``nacc / P`` of them per pixel; with three layers the band ends in
@@ -353,7 +358,8 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
     cdef idx ymn, ymx, ul, ur, jl, jr, nw, jbase, s0, jo, h0, h1, x0, x1, y0, y1, gq
     cdef idx i_lo, i_hi, K_, KK
     cdef double p, cy, sig, sig2, dm2, dv, sy, dv2, fy, a, wy, b, ob, wgt, val, sq, v, g, sx
-    cdef double sy2, wt, m2
+    cdef double sy2, wt, m2, pw = 1.0
+    cdef bint scaled = mweight.shape[0] > 0
     cdef idx jtlo = w, jthi = 0  # the output columns the band's sums were touched in
     cdef double *accr
     cdef double *hr
@@ -375,6 +381,8 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
             m = vmin[KK]
             o = xoff[z, l, k]
             p = ps[z, l, k]
+            if scaled:
+                pw = mweight[z, l, k]
             cy = centres[l, k, 1]
             sig = aperture * p
             sig2 = sig * sig
@@ -427,6 +435,8 @@ cdef void _blend_band(idx r0, idx r1, const float[:, :, ::1] image, const double
                 S.ry0[nrow] = y0
                 S.ry1[nrow] = y1
                 S.rwy[nrow] = exp(-0.5 * (dv2 / sig2))  # y part of Eq. 26
+                if scaled:
+                    S.rwy[nrow] = S.rwy[nrow] * pw
                 S.rjl[nrow] = jl
                 S.rjr[nrow] = jr
                 S.ri[nrow] = i - r0
@@ -631,6 +641,11 @@ cdef void _choose_band(idx r0, idx r1, double *acc, idx nl, idx wpad, idx jtlo, 
             memset(accr + c * wpad + jtlo, 0, (jthi - jtlo) * sizeof(double))
 
 
+import numpy as _np
+
+_NO_WEIGHT = _np.zeros((0, 0, 0))
+
+
 def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
                   const long long[:, :, ::1] bounds, const double[:, :, ::1] ps,
                   const double[::1] xs, const double[::1] ys, double mu_x, double mu_y,
@@ -640,7 +655,7 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
                   const long long[:, :, ::1] ic0, const long long[:, :, ::1] ic1, int band_h,
                   int nworkers, float[:, :, ::1] out, float[:, ::1] wsum, float[:, ::1] var,
                   const double[::1] gain, double gain_step, double gain_min, double truncate,
-                  bint clip=False):
+                  bint clip=False, const double[:, :, ::1] mweight=None):
     """Render ``out`` (h', w', C), ``wsum`` and, if ``var`` is not empty, ``var`` (Eq. 19-28).
 
     The three must be zero on entry (pixels no sample reaches are left as they are).
@@ -653,7 +668,9 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
     their offsets in the tables; 0 candidates leave it out of the layer);
     ``ic0``/``ic1``: its first and last candidate output rows; ``band_h``
     output rows per band; ``nworkers`` threads; ``clip``: ``out`` clamped to
-    [0, 1] as :func:`numpy.clip` does, band by band.
+    [0, 1] as :func:`numpy.clip` does, band by band; ``mweight`` (P, L, K),
+    optional: a factor on every weight of each micro-image of each layer (the
+    sharpness of its lens type, docs/rpbe.md), ``None`` or empty = 1.
     """
     cdef idx C = image.shape[2], P = ps.shape[0], L = ps.shape[1], K = ps.shape[2]
     cdef idx h = ys.shape[0], z, zk
@@ -663,6 +680,11 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
     cdef idx nacc, nb, wpad, nwork, wk, bi, off, cc
     cdef double p, cx, sig, sig2, du, du2, sx, fx, bestv
     cdef bint near
+    if mweight is None:
+        mweight = _NO_WEIGHT
+    elif mweight.shape[0] > 0 and (mweight.shape[0] != P or mweight.shape[1] != L
+                                   or mweight.shape[2] != K):
+        raise ValueError("mweight must have the shape of ps")
     if P != 1 and P != 3:
         raise ValueError("one layer of micro-images, or three (the depth-edge choice)")
     for z in range(P):
@@ -785,7 +807,7 @@ def blend_scatter(const float[:, :, ::1] image, const double[:, :, ::1] centres,
                         ps, ys, mu_y, half_y, pov_y, sign, aperture, jc0, xoff, ncand,
                         ic0, ic1, lrow0, lrow1, T, vfirst, vlast, vmin, SS[threadid()], nacc,
                         wpad, maxrows, maxw, out, wsum, var, want_var, gain, gain_step,
-                        gain_min, cut, clip)
+                        gain_min, cut, clip, mweight)
     finally:
         if SS != NULL:
             for wk in range(nwork):

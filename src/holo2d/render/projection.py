@@ -161,8 +161,12 @@ def _gain_by_r2(table, step, gmin):
 
 def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=False,
             lens_gain=None, include=None, rows=None, truncate=_TRUNCATE, choice=None,
-            clip=False):
+            clip=False, weights=None):
     """Run a kernel on checked inputs; ``(out (h', w', C), wsum, var)``.
+
+    ``weights`` (scatter only): ``(P, L, K)``, a factor on every weight of
+    micro-image (l, k) in layer z (P = 1, or 3 with ``choice``); 0 leaves it
+    out.
 
     ``choice = (lo, hi, on_edge)`` (scatter only) renders RPBe's depth-edge
     choice in one pass: the micro-images off ``on_edge`` at ``ps``, those on
@@ -225,6 +229,9 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
     for z, (_, mask) in enumerate(layers):
         if mask is not None:  # the other micro-images reach no output pixel of this layer
             ncand[z][~mask] = 0
+    if weights is not None:
+        weights = np.ascontiguousarray(weights, np.float64)
+        ncand[weights <= 0] = 0
     # bands of output rows whose sums (float64, C + 1 or C + 2 per pixel) stay in a core's
     # L2 cache (~0.75 MiB); the result depends on neither this nor the thread count
     band_h = int(max(8, min(64, (3 << 18) // (8 * len(layers) * (C + 1 + want_var) * shape[1]))))
@@ -253,7 +260,7 @@ def _render(lf: LightField, ps, ps_pix, pov, shape, aperture, want_var, gather=F
                                   s_ic0, s_ic1, band_h, 1 if small else threads.num_threads(),
                                   out[i0:i1], wsum[i0:i1] if wsum.size else wsum,
                                   var[i0:i1] if var.size else var, gain, step, gmin, truncate,
-                                  clip)
+                                  clip, weights)
     return out, wsum, var
 
 
@@ -278,6 +285,18 @@ def _checked(lf, pov, aperture, truncate, out_height, rows, lens_gain):
     return aperture, truncate, shape, rows, lens_gain
 
 
+def _checked_weights(lf, weights, layers):
+    """``(layers, L, K)`` float64 weights, finite and >= 0."""
+    w = np.asarray(weights, np.float64)
+    shape = (layers,) + tuple(lf.grid_shape)
+    if w.shape != shape[1:] and w.shape != shape:
+        raise InputError(f"micro_weights must be an {shape[1:] if layers == 1 else shape} array, "
+                         f"got {w.shape}")
+    if not np.isfinite(w).all() or (w < 0).any():
+        raise InputError("micro_weights must be finite and >= 0")
+    return np.ascontiguousarray(np.broadcast_to(w, shape))
+
+
 def _checked_mask(lf, mask, name):
     mask = np.asarray(mask, bool)
     if mask.shape != lf.grid_shape:
@@ -288,7 +307,8 @@ def _checked_mask(lf, mask, name):
 def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
                   aperture: float = 1.0, return_weights: bool = False,
                   pixel_patch_size=None, return_variance: bool = False, lens_gain=None,
-                  micro_images=None, rows=None, truncate: float = _TRUNCATE, clip: bool = False):
+                  micro_images=None, rows=None, truncate: float = _TRUNCATE, clip: bool = False,
+                  micro_weights=None):
     """Render the X plane by integral projection and Gaussian blending.
 
     Implements thesis Eq. 19-28 (with SPEC §3's reading of Eq. 19-20).
@@ -344,6 +364,11 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
         Clamp the image to [0, 1] (as :func:`numpy.clip`), in the kernel
         while each band is in cache: a lens-gain correction may lift a sample
         above full scale.
+    micro_weights : (L, K) array, optional
+        A factor >= 0 on every weight of each micro-image (default 1; 0
+        leaves it out): on a multi-focus camera, how sharp its lens type is
+        at its patch size (:func:`holo2d.render.lens_types.type_weights`,
+        docs/rpbe.md).  One patch size per micro-image only.
 
     Returns
     -------
@@ -372,17 +397,22 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
     else:
         ps_pix = np.zeros((0, 0))
         ps = _patch_array(lf, patch_size)
-    if (lens_gain is not None or micro_images is not None) and pixel_patch_size is not None:
-        raise InputError("lens_gain and micro_images need one patch size per micro-image")
+    if ((lens_gain is not None or micro_images is not None or micro_weights is not None)
+            and pixel_patch_size is not None):
+        raise InputError("lens_gain, micro_images and micro_weights need one patch size per "
+                         "micro-image")
     if pixel_patch_size is not None and truncate != _TRUNCATE:
         raise InputError("truncate needs one patch size per micro-image")
     if rows is not None and pixel_patch_size is not None:
         raise InputError("rows needs one patch size per micro-image")
     if micro_images is not None:
         micro_images = _checked_mask(lf, micro_images, "micro_images")
+    if micro_weights is not None:
+        micro_weights = _checked_weights(lf, micro_weights, 1)
     out, wsum, var = _render(lf, ps, ps_pix, pov, shape, aperture, return_variance,
                              gather=pixel_patch_size is not None, lens_gain=lens_gain,
-                             include=micro_images, rows=rows, truncate=truncate, clip=clip)
+                             include=micro_images, rows=rows, truncate=truncate, clip=clip,
+                             weights=micro_weights)
     result = out[..., 0] if lf.image.ndim == 2 else out
     if not (return_weights or return_variance):
         return result
@@ -392,7 +422,7 @@ def project_blend(lf: LightField, patch_size, pov=(0.0, 0.0), out_height=None,
 
 def project_blend_edges(lf: LightField, patch_size, lo, hi, on_edge, pov=(0.0, 0.0),
                         out_height=None, aperture: float = 1.0, lens_gain=None, rows=None,
-                        truncate: float = _TRUNCATE, clip: bool = False):
+                        truncate: float = _TRUNCATE, clip: bool = False, micro_weights=None):
     """Blend with a per-pixel depth choice at depth edges, in one pass (docs/rpbe.md R6).
 
     The micro-images off ``on_edge`` are blended at ``patch_size``, those on
@@ -414,6 +444,10 @@ def project_blend_edges(lf: LightField, patch_size, lo, hi, on_edge, pov=(0.0, 0
         The two patch sizes of the depth-edge micro-images.
     on_edge : (L, K) bool array
         The depth-edge micro-images.
+    micro_weights : (3, L, K) array, optional
+        Factors on the weights of the micro-images at ``patch_size``, at
+        ``lo`` and at ``hi`` (as :func:`project_blend`'s, per layer: the
+        sharpness of a lens type depends on the patch size it is used at).
 
     Returns
     -------
@@ -433,6 +467,9 @@ def project_blend_edges(lf: LightField, patch_size, lo, hi, on_edge, pov=(0.0, 0
                                                           rows, lens_gain)
     ps, lo, hi = (_patch_array(lf, a) for a in (patch_size, lo, hi))
     on_edge = _checked_mask(lf, on_edge, "on_edge")
+    if micro_weights is not None:
+        micro_weights = _checked_weights(lf, micro_weights, 3)
     out, _, _ = _render(lf, ps, None, pov, shape, aperture, True, lens_gain=lens_gain,
-                        rows=rows, truncate=truncate, choice=(lo, hi, on_edge), clip=clip)
+                        rows=rows, truncate=truncate, choice=(lo, hi, on_edge), clip=clip,
+                        weights=micro_weights)
     return out[..., 0] if lf.image.ndim == 2 else out

@@ -63,6 +63,11 @@ EDGE = 1.0
 TRUNCATE = 3.0
 #: a lens gain at least this high over the kernel's reach is treated as flat (R4)
 FLAT_GAIN = 0.98
+#: blur tolerance (samples) of the lens-type weights on multi-focus cameras
+TYPE_TAU = 1.0
+#: Gaussian spread on multi-focus cameras: one micro-image in three is sharp, and the
+#: sharp ones lie sqrt(3) pitches apart on a hexagonal grid
+TYPE_SPREAD = 0.55
 #: smallest micro-image (samples across) the NCC search can work in
 MIN_SAMPLES = 8
 
@@ -259,7 +264,8 @@ def choose_by_consistency(img_lo, var_lo, w_lo, img_hi, var_hi, w_hi):
                       "lens-aperture weights, narrow occlusion-robust blending")
 def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediates: bool = False,
          template_sizes=None, spread: float = SPREAD, lens_aperture: bool = True, subpixel: bool = True, regularise: bool = True,
-         edges: bool = True, patch_map=None, edge: float = EDGE, truncate: float = TRUNCATE):
+         edges: bool = True, patch_map=None, edge: float = EDGE, truncate: float = TRUNCATE,
+         lens_types=None, type_tau: float = TYPE_TAU, type_spread: float = TYPE_SPREAD):
     """Robust Patch Blending: an all-in-focus 2D image (docs/rpbe.md).
 
     Parameters
@@ -304,6 +310,7 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
     """
     from holo2d.aperture import radial_gain
     from holo2d.patches import disparity, estimator, optimise_patch_sizes, similarity_map
+    from holo2d.render.lens_types import resolve as resolve_types, type_weights
     from holo2d.render.projection import project_blend, project_blend_edges
 
     pov = (float(pov[0]), float(pov[1]))
@@ -333,6 +340,9 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
             ps = optimise_patch_sizes(theta, q)
             reliable = np.isfinite(q)
         ps = np.clip(ps, 1.0, None)
+    use_types = resolve_types(lf, lens_types)
+    if use_types:
+        spread = type_spread
     gain = radial_gain(lf) if lens_aperture else None
     if gain is not None:
         # samples reach r <= truncate sigma = truncate spread PS from the patch centre: where
@@ -346,13 +356,15 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
     # clip: the lens-gain correction (R4) may lift a sample a hair above full scale
     if not on_edge.any():
         image = project_blend(lf, ps, pov=pov, out_height=out_height, aperture=spread,
-                              lens_gain=gain, truncate=truncate, clip=True)
+                              lens_gain=gain, truncate=truncate, clip=True,
+                              micro_weights=type_weights(lf, ps, type_tau) if use_types else None)
     else:
         # the micro-images off the edges once, those on them at both sizes, each in
         # its own sums, and the choice per pixel, in one pass of the kernel
+        weights = type_weights(lf, np.stack([ps, lo, hi]), type_tau) if use_types else None
         image = project_blend_edges(lf, ps, lo, hi, on_edge, pov=pov, out_height=out_height,
                                     aperture=spread, lens_gain=gain, truncate=truncate,
-                                    clip=True)
+                                    clip=True, micro_weights=weights)
     if not return_intermediates:
         return image
     return RpbeResult(image, ps, q, conf, reliable, on_edge, pov)
