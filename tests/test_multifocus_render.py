@@ -62,3 +62,52 @@ def test_type_weights_favour_the_type_focused_at_the_patch_size(lf):
     w = type_weights(lf, 7.5)
     assert np.all(w[t == 0] == 1.0) and np.all(w[t == 1] == 1.0) and np.all(w[t == 2] < 0.012)
     assert math.isclose(float(type_weights(lf, 6.5)[t == 1][0]), math.exp(-0.5 * 2 ** 2))
+
+
+def _psnr(a, b, border=4):
+    a, b = a[border:-border, border:-border], b[border:-border, border:-border]
+    return 10 * math.log10(1.0 / float(np.mean((a.astype(np.float64) - b) ** 2)))
+
+
+def test_rpbe_uses_the_lens_types_of_a_multi_focus_raw():
+    """A small held-out scene (benchmarks/bench_multifocus.py at 14 x 12 micro-images):
+    seed 23 gives 22.27 dB ignoring the types, 23.37 with them, 25.31 through one ideal
+    lens type."""
+    from holo2d.preprocess import preprocess
+    from holo2d.render.rpbe import rpbe
+    from holo2d.synth import synthesize
+
+    opts = dict(micro_images=(14, 12), seed=23, aperture=0.9)
+    cam = Camera(pitch_x=32, grid="hex")
+    multi = synthesize("random", camera=cam.replace(lens_types=TYPES), **opts)
+    ideal = synthesize("random", camera=cam, **opts)
+    gt = multi.gt()
+    lf = light_field(preprocess(multi.raw, multi.camera), multi.camera)
+    lfi = light_field(preprocess(ideal.raw, ideal.camera), ideal.camera)
+    ignore = _psnr(rpbe(lf, lens_types=False), gt)
+    types = _psnr(rpbe(lf), gt)
+    ceiling = _psnr(rpbe(lfi), gt)
+    assert types > ignore + 0.6, (ignore, types)
+    assert types > ceiling - 2.5, (types, ceiling)
+    # a one-type camera renders as before: lens_types=None is lens_types=False there
+    assert rpbe(lfi).tobytes() == rpbe(lfi, lens_types=False).tobytes()
+    with pytest.raises(InputError, match="lens_types"):
+        rpbe(lfi, lens_types=True)
+
+
+def test_sspbe_and_dapbe_take_the_lens_types_as_an_option(lf):
+    from holo2d.render.dapbe import dapbe
+    from holo2d.render.texture import focal_stack, sspbe
+
+    plain = sspbe(lf, patch=9.0, aperture=0.7)
+    typed = sspbe(lf, patch=9.0, aperture=0.7, lens_types=True)
+    ref = project_blend(lf, 9.0, aperture=0.7, micro_weights=type_weights(lf, 9.0))
+    assert typed.tobytes() == ref.tobytes() and plain.tobytes() != typed.tobytes()
+    (m, img), = focal_stack(lf, [9.0], aperture=0.7, lens_types=True)
+    assert img.tobytes() == typed.tobytes()
+    # DAPBe stays the thesis's unless asked
+    d = dapbe(lf, return_intermediates=True)
+    assert d.image.tobytes() == project_blend(lf, d.patch_map).tobytes()
+    dt = dapbe(lf, lens_types=True, patch_map=d.patch_map)
+    assert dt.tobytes() == project_blend(lf, d.patch_map,
+                                         micro_weights=type_weights(lf, d.patch_map)).tobytes()

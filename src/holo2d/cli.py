@@ -312,6 +312,9 @@ def _first_image(raw):
 @click.option("--shift", type=float, default=None,
               help="refocus: shift in micro-lenses per sample (default: the main subject's).")
 @click.option("--aperture", type=float, default=None, help="Blending aperture (sigma / PS).")
+@click.option("--lens-types/--ignore-lens-types", "lens_types", default=None,
+              help="Multi-focus camera: weight micro-images by how sharp their lens type is "
+                   "(rpbe: on by default; sspbe, dapbe: off by default).")
 @click.option("--bayer", type=click.Choice(["RGGB", "BGGR", "GRBG", "GBRG"]),
               help="RAW is a Bayer mosaic with this pattern (dbe demosaics in the projection).")
 @click.option("--height", type=click.IntRange(min=1), default=None,
@@ -350,8 +353,8 @@ def _first_image(raw):
                    "without it an existing output is refused.")
 @common_options
 def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, rotation, grid,
-            inverted, rotate180, crop, pov, patch, shift, aperture, bayer, height, fit, bits,
-            exposure, flip, patch_map, stereo, side_by_side, anaglyph, zero_parallax, views,
+            inverted, rotate180, crop, pov, patch, shift, aperture, lens_types, bayer, height, fit,
+            bits, exposure, flip, patch_map, stereo, side_by_side, anaglyph, zero_parallax, views,
             view_step, fps, crf, save_camera, white, overwrite):
     """Extract 2D image(s) from a holoscopic image RAW.
 
@@ -408,8 +411,8 @@ def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, r
         raise InputError("--side-by-side and --anaglyph need --stereo BASELINE")
     pov_xy = _floats(pov, 2, "--pov")
     patches = _patches(patch)
-    options = {k: v for k, v in (("aperture", aperture), ("bayer", bayer), ("shift", shift))
-               if v is not None}
+    options = {k: v for k, v in (("aperture", aperture), ("bayer", bayer), ("shift", shift),
+                                 ("lens_types", lens_types)) if v is not None}
     # a method's options are checked before anything is read; without --method the
     # method depends on the raw's optics, and neither automatic one takes --patch
     if method is not None:

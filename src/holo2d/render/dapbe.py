@@ -68,7 +68,7 @@ class DapbeResult:
           description="DAPBe (ch. 4): all in focus, one patch size per micro-image from NCC disparity")
 def dapbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediates: bool = False,
           template_sizes=None, drop_inconsistent: bool = True, aperture: float = 1.0,
-          patch_map=None):
+          patch_map=None, lens_types: bool = False):
     """Disparity-Assisted Patch Blending (thesis chapter 4): an all-in-focus 2D image.
 
     Computes a patch size for every micro-image from the image itself
@@ -97,6 +97,11 @@ def dapbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediat
     patch_map : (L, K) array, optional
         Skip §4.2.2 and render with these patch sizes (e.g. a map computed
         once for several outputs at the same PoV).
+    lens_types : bool
+        On a multi-focus camera (SPEC §2), weight every micro-image by how
+        sharp its lens type is at its patch size
+        (:func:`holo2d.render.lens_types.type_weights`); off by default, so
+        that the method stays the thesis's.
 
     Returns
     -------
@@ -115,13 +120,17 @@ def dapbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediat
     from holo2d.patches import disparity, estimator, optimise_patch_sizes, similarity_map
     from holo2d.render.projection import project_blend
 
+    from holo2d.render.lens_types import resolve, type_weights
+
     pov = (float(pov[0]), float(pov[1]))
+    use_types = resolve(lf, bool(lens_types))
     if patch_map is not None:
         ps = np.asarray(patch_map, np.float64)
         if ps.shape != lf.grid_shape:
             raise InputError(f"patch map of shape {ps.shape} does not match the "
                              f"{lf.grid_shape} micro-images")
-        image = project_blend(lf, ps, pov=pov, out_height=out_height, aperture=aperture)
+        image = project_blend(lf, ps, pov=pov, out_height=out_height, aperture=aperture,
+                              micro_weights=type_weights(lf, ps) if use_types else None)
         if not return_intermediates:
             return image
         nan = np.full(lf.grid_shape, np.nan)
@@ -132,7 +141,8 @@ def dapbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediat
     theta = estimator(sim, drop_inconsistent=drop_inconsistent)
     disp = disparity(theta)
     ps, branch = optimise_patch_sizes(theta, disp, return_branch=True)
-    image = project_blend(lf, ps, pov=pov, out_height=out_height, aperture=aperture)
+    image = project_blend(lf, ps, pov=pov, out_height=out_height, aperture=aperture,
+                          micro_weights=type_weights(lf, ps) if use_types else None)
     if not return_intermediates:
         return image
     return DapbeResult(sim, theta, disp, ps, branch, image, pov)

@@ -159,22 +159,33 @@ def sspe(lf: LightField, *, patch: float, pov=(0.0, 0.0)) -> np.ndarray:
     return _squeeze(lf, out)
 
 
+def _type_weights(lf, m, lens_types):
+    """Lens-type weights at patch size ``m`` when asked for (SPEC §2), else ``None``."""
+    from holo2d.render.lens_types import resolve, type_weights
+    return type_weights(lf, float(m)) if resolve(lf, bool(lens_types)) else None
+
+
 def sspbe(lf: LightField, *, patch: float, pov=(0.0, 0.0), out_height=None,
-          aperture: float = 1.0) -> np.ndarray:
+          aperture: float = 1.0, lens_types: bool = False) -> np.ndarray:
     """Single-sized patch blending, SSPBe (thesis §3.2.4, Georgiev & Lumsdaine).
 
     Integral projection with one (possibly fractional) patch size for all
     micro-images and Gaussian blending (Eq. 23-28), through the shared kernel.
+    ``lens_types``: on a multi-focus camera, weight every micro-image by how
+    sharp its lens type is at ``patch``
+    (:func:`holo2d.render.lens_types.type_weights`).
     """
-    return project_blend(lf, float(patch), pov=pov, out_height=out_height, aperture=aperture)
+    return project_blend(lf, float(patch), pov=pov, out_height=out_height, aperture=aperture,
+                         micro_weights=_type_weights(lf, patch, lens_types))
 
 
 def focal_stack(lf: LightField, patches, *, pov=(0.0, 0.0), out_height=None,
-                aperture: float = 1.0):
+                aperture: float = 1.0, lens_types: bool = False):
     """Refocusing: SSPBe at every patch size of ``patches`` (an iterable of M).
 
     The grid model, output grid and compiled kernel are shared between the
-    planes; only the per-M projection is redone.
+    planes; only the per-M projection is redone.  ``lens_types``: as
+    :func:`sspbe`, per plane.
 
     Yields
     ------
@@ -182,7 +193,8 @@ def focal_stack(lf: LightField, patches, *, pov=(0.0, 0.0), out_height=None,
     """
     for m in patches:
         yield float(m), project_blend(lf, float(m), pov=pov, out_height=out_height,
-                                      aperture=aperture)
+                                      aperture=aperture,
+                                      micro_weights=_type_weights(lf, m, lens_types))
 
 
 # ----------------------------------------------------------------- registry
@@ -197,5 +209,6 @@ register("sspe", takes_patch=True, description="SSPe (§3.2.3): tiled M x M patc
     lambda lf, *, patch, pov=(0.0, 0.0), out_height=None: sspe(lf, patch=patch, pov=pov))
 register("sspbe", takes_patch=True,
          description="SSPBe (§3.2.4): integral projection with Gaussian blending at one M")(
-    lambda lf, *, patch, pov=(0.0, 0.0), out_height=None, aperture=1.0:
-    sspbe(lf, patch=patch, pov=pov, out_height=out_height, aperture=aperture))
+    lambda lf, *, patch, pov=(0.0, 0.0), out_height=None, aperture=1.0, lens_types=False:
+    sspbe(lf, patch=patch, pov=pov, out_height=out_height, aperture=aperture,
+          lens_types=lens_types))

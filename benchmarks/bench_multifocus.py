@@ -1,0 +1,191 @@
+"""Multi-focus (Raytrix-type) cameras: RPBe with and without the lens types, against the ceiling.
+
+Run:  nice python benchmarks/bench_multifocus.py [--seeds 401,402] [--kinds random,three_planes,slanted]
+      [--micro-images 40x31] [--dapbe] [--json FILE]
+
+Scenes (:func:`holo2d.synth.synthesize`, SPEC §2 and §4): hexagonal grid,
+upright, pitch 32, 40 x 31 circular micro-images (``aperture`` 0.9), three
+lens types on the three sub-lattices focused at patch sizes 6, 9 and 12,
+each blurring a point of patch size M by a disc of |M - M_t| samples (thin
+lens).  Scene kinds: ``random`` (2-4 layers at M 3.8-12.2), ``three_planes``
+(M 11.5, 8.3, 5.4), ``slanted`` (M 6-13 continuously).
+
+Columns, PSNR dB / SSIM against the all-in-focus ground truth:
+
+* ``ignore``: the default method (RPBe) with the lens types ignored
+  (``lens_types=False``), i.e. holo2d before it knew them;
+* ``types``: the default method as it runs on a multi-focus camera;
+* ``ceiling``: the same scene rendered through one ideal lens type (the
+  camera without lens types, no defocus), default method;
+* ``dapbe`` / ``dapbe+types`` (``--dapbe``): the thesis's method, and the
+  same with its ``lens_types`` option;
+* ``--tlct DRIVER``: TLCT v1.7.0 (the MPEG reference renderer) in its
+  multi-focus and one-type modes, run as a separate program through the
+  driver script ``run_tlct.py`` (``run(raw, camera, out, mode, gt_frame)``),
+  scored with ``types`` on the same pixels: TLCT's coverage less one pitch
+  at the border, the bounding box of which is cropped for both.
+
+Scales: ``r1.0`` the X plane (full size), ``r0.35`` both the render and the
+ground truth area-averaged to 0.35 of it (exact box integration); 4 border
+pixels of the full-size image left out (1 at 0.35).
+
+Tuning: the constants of the lens-type rendering (``TYPE_TAU`` 1.0,
+``TYPE_SPREAD`` 0.55 in :mod:`holo2d.render.rpbe`) were set on
+``three_planes`` seed 11 and ``random`` seed 12 only.  Report on other seeds
+(default 401 and 402, never used while tuning).
+
+Figures (seeds 401-402, never used while tuning; 2-core machine shared with
+other jobs, so no timings):
+
+| scene | seed | ignore r1.0 | types r1.0 | ceiling r1.0 | ignore r0.35 | types r0.35 | ceiling r0.35 |
+|---|---|---|---|---|---|---|---|
+FIGURES
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+import numpy as np
+from skimage.metrics import structural_similarity
+
+from holo2d.camera import Camera, light_field
+from holo2d.preprocess import preprocess
+from holo2d.render.dapbe import dapbe
+from holo2d.render.rpbe import rpbe
+from holo2d.synth import area_average, synthesize
+
+FOCI = (6.0, 9.0, 12.0)
+PITCH = 32.0
+APERTURE = 0.9
+KINDS = {"random": {}, "three_planes": {}, "slanted": {"m_range": (6.0, 13.0)}}
+SCALES = (1.0, 0.35)
+
+
+def camera(lens_types: bool) -> Camera:
+    """The hexagonal camera of the benchmark, with or without its three lens types."""
+    types = [{"offset": (i, 0), "focus_patch": f} for i, f in enumerate(FOCI)] if lens_types else ()
+    return Camera(pitch_x=PITCH, grid="hex", lens_types=types)
+
+
+def downscale(img, scale):
+    """Area average (exact box integration) to ``scale`` of the size."""
+    if scale == 1.0:
+        return img
+    h, w = img.shape[:2]
+    return area_average(img, (0, 0), (0.0, 0.0, float(w), float(h)),
+                        (int(round(scale * h)), int(round(scale * w))))
+
+
+def scores(img, gt, scale, border=4):
+    """PSNR and SSIM at ``scale``, ``border`` full-size pixels (scaled, at least 1) left out."""
+    b = max(1, int(round(border * scale))) if border else 0
+    a = downscale(img, scale).astype(np.float64)
+    g = downscale(gt, scale).astype(np.float64)
+    if b:
+        a, g = a[b:-b, b:-b], g[b:-b, b:-b]
+    p = 10 * math.log10(1.0 / float(np.mean((a - g) ** 2)))
+    s = structural_similarity(g, a, data_range=1.0, channel_axis=-1 if a.ndim == 3 else None)
+    return round(p, 2), round(float(s), 3)
+
+
+def scene_pair(kind, seed, micro_images=(40, 31)):
+    """The multi-focus raw and the same scene through one ideal lens type."""
+    opts = dict(KINDS[kind], micro_images=micro_images, seed=seed, aperture=APERTURE)
+    return (synthesize(kind, camera=camera(True), **opts),
+            synthesize(kind, camera=camera(False), **opts))
+
+
+def lf_of(s):
+    return light_field(preprocess(s.raw, s.camera), s.camera)
+
+
+def run(kind, seed, micro_images=(40, 31), with_dapbe=False, tlct=None):
+    multi, ideal = scene_pair(kind, seed, micro_images)
+    gt = multi.gt()
+    lf, lfi = lf_of(multi), lf_of(ideal)
+    renders = {"ignore": rpbe(lf, lens_types=False), "types": rpbe(lf), "ceiling": rpbe(lfi)}
+    if with_dapbe:
+        renders["dapbe"] = dapbe(lf)
+        renders["dapbe+types"] = dapbe(lf, lens_types=True)
+    row = {"kind": kind, "seed": seed,
+           **{f"{name}@{scale}": scores(img, gt, scale)
+              for name, img in renders.items() for scale in SCALES}}
+    if tlct:
+        row.update(tlct_scores(multi, renders["types"], gt, tlct))
+    return row
+
+
+def tlct_scores(multi, types_img, gt, driver):
+    """TLCT (multi-focus and one-type modes) and ``types_img`` on TLCT's covered pixels."""
+    import importlib.util
+    import tempfile
+    from pathlib import Path
+
+    from holo2d.io import write_image
+
+    spec = importlib.util.spec_from_file_location("run_tlct", driver)
+    mod = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(Path(driver).parent))
+    spec.loader.exec_module(mod)
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        raw, cam = Path(tmp) / "raw.png", Path(tmp) / "camera.toml"
+        write_image(raw, multi.raw, bits=16)
+        multi.camera.save(cam)
+        for mode in ("multi", "one"):
+            img, cover, _ = mod.run(str(raw), str(cam), str(Path(tmp) / f"{mode}.png"), mode=mode,
+                                    gt_frame=True, verbose=False)
+            b = int(math.ceil(PITCH))
+            m = np.zeros(cover.shape, bool)
+            m[b:-b, b:-b] = True
+            m &= cover
+            rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
+            box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+            for scale in SCALES:
+                # no border cut inside the crop: the crop already leaves a pitch out
+                out[f"tlct-{mode}@{scale}"] = scores(np.asarray(img, np.float32)[box], gt[box],
+                                                     scale, border=0)
+                if mode == "multi":
+                    out[f"types-crop@{scale}"] = scores(types_img[box], gt[box], scale, border=0)
+            out["tlct-coverage"] = round(float(m[box].mean()), 3)
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="401,402")
+    ap.add_argument("--kinds", default=",".join(KINDS))
+    ap.add_argument("--micro-images", default="40x31")
+    ap.add_argument("--dapbe", action="store_true")
+    ap.add_argument("--tlct", metavar="DRIVER", help="run_tlct.py of a TLCT build")
+    ap.add_argument("--json")
+    args = ap.parse_args(argv)
+    mi = tuple(int(v) for v in args.micro_images.lower().split("x"))
+    rows = []
+    names = ["ignore", "types", "ceiling"] + (["dapbe", "dapbe+types"] if args.dapbe else [])
+    names += ["types-crop", "tlct-multi", "tlct-one"] if args.tlct else []
+    print("| scene | seed | " + " | ".join(f"{n} r{s}" for s in SCALES for n in names) + " |")
+    print("|---|---|" + "---|" * (len(names) * len(SCALES)))
+    for kind in args.kinds.split(","):
+        for seed in (int(s) for s in args.seeds.split(",")):
+            row = run(kind, seed, mi, args.dapbe, args.tlct)
+            rows.append(row)
+            cells = [f"{row[f'{n}@{s}'][0]:.2f} / {row[f'{n}@{s}'][1]:.3f}" for s in SCALES for n in names]
+            print(f"| {kind} | {seed} | " + " | ".join(cells) + " |", flush=True)
+    for s in SCALES:
+        gain = np.mean([r[f"types@{s}"][0] - r[f"ignore@{s}"][0] for r in rows])
+        gap = np.mean([r[f"ceiling@{s}"][0] - r[f"types@{s}"][0] for r in rows])
+        worst = max(r[f"ceiling@{s}"][0] - r[f"types@{s}"][0] for r in rows)
+        print(f"r{s}: mean gain over ignoring the types {gain:+.2f} dB; gap to the ceiling "
+              f"mean {gap:.2f} dB, worst {worst:.2f} dB")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
