@@ -1,14 +1,17 @@
 """Multi-focus (Raytrix-type) cameras: RPBe with and without the lens types, against the ceiling.
 
-Run:  nice python benchmarks/bench_multifocus.py [--seeds 401,402] [--kinds random,three_planes,slanted]
-      [--micro-images 40x31] [--dapbe] [--json FILE]
+Run:  nice python benchmarks/bench_multifocus.py [--seeds 401,402,403,404]
+      [--kinds random,slanted,periodic,three_planes] [--micro-images 40x31] [--dapbe]
+      [--tlct /path/to/run_tlct.py] [--json FILE]
 
 Scenes (:func:`holo2d.synth.synthesize`, SPEC §2 and §4): hexagonal grid,
 upright, pitch 32, 40 x 31 circular micro-images (``aperture`` 0.9), three
 lens types on the three sub-lattices focused at patch sizes 6, 9 and 12,
 each blurring a point of patch size M by a disc of |M - M_t| samples (thin
-lens).  Scene kinds: ``random`` (2-4 layers at M 3.8-12.2), ``three_planes``
-(M 11.5, 8.3, 5.4), ``slanted`` (M 6-13 continuously).
+lens).  Scene kinds: ``random`` (2-4 layers at M 3.8-12.2, one scene per
+seed), ``slanted`` (M 6-13 continuously), ``periodic`` (gratings and bricks
+at M 10.6, 8.3, 6.4) and ``three_planes`` (M 11.5, 8.3, 5.4); the last three
+are the same scene whatever the seed, so they run once (the first seed).
 
 Columns, PSNR dB / SSIM against the all-in-focus ground truth:
 
@@ -31,8 +34,9 @@ pixels of the full-size image left out (1 at 0.35).
 
 Tuning: the constants of the lens-type rendering (``TYPE_TAU`` 1.0,
 ``TYPE_SPREAD`` 0.55 in :mod:`holo2d.render.rpbe`) were set on
-``three_planes`` seed 11 and ``random`` seed 12 only.  Report on other seeds
-(default 401 and 402, never used while tuning).
+``three_planes`` and ``random`` seed 12 only, so ``three_planes`` is a
+tuning scene; ``random`` seeds 401-404, ``slanted`` and ``periodic`` were
+never used while tuning.
 
 Figures (seeds 401-402, never used while tuning; 2-core machine shared with
 other jobs, so no timings):
@@ -60,7 +64,9 @@ from holo2d.synth import area_average, synthesize
 FOCI = (6.0, 9.0, 12.0)
 PITCH = 32.0
 APERTURE = 0.9
-KINDS = {"random": {}, "three_planes": {}, "slanted": {"m_range": (6.0, 13.0)}}
+KINDS = {"random": {}, "slanted": {"m_range": (6.0, 13.0)}, "periodic": {}, "three_planes": {}}
+#: scene kinds that the seed does not change
+FIXED = ("slanted", "periodic", "three_planes")
 SCALES = (1.0, 0.35)
 
 
@@ -120,16 +126,14 @@ def run(kind, seed, micro_images=(40, 31), with_dapbe=False, tlct=None):
 
 def tlct_scores(multi, types_img, gt, driver):
     """TLCT (multi-focus and one-type modes) and ``types_img`` on TLCT's covered pixels."""
-    import importlib.util
+    import importlib
     import tempfile
     from pathlib import Path
 
     from holo2d.io import write_image
 
-    spec = importlib.util.spec_from_file_location("run_tlct", driver)
-    mod = importlib.util.module_from_spec(spec)
     sys.path.insert(0, str(Path(driver).parent))
-    spec.loader.exec_module(mod)
+    mod = importlib.import_module(Path(driver).stem)
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         raw, cam = Path(tmp) / "raw.png", Path(tmp) / "camera.toml"
@@ -156,7 +160,7 @@ def tlct_scores(multi, types_img, gt, driver):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", default="401,402")
+    ap.add_argument("--seeds", default="401,402,403,404")
     ap.add_argument("--kinds", default=",".join(KINDS))
     ap.add_argument("--micro-images", default="40x31")
     ap.add_argument("--dapbe", action="store_true")
@@ -170,17 +174,23 @@ def main(argv=None):
     print("| scene | seed | " + " | ".join(f"{n} r{s}" for s in SCALES for n in names) + " |")
     print("|---|---|" + "---|" * (len(names) * len(SCALES)))
     for kind in args.kinds.split(","):
-        for seed in (int(s) for s in args.seeds.split(",")):
+        seeds = [int(s) for s in args.seeds.split(",")]
+        for seed in seeds[:1] if kind in FIXED else seeds:
             row = run(kind, seed, mi, args.dapbe, args.tlct)
             rows.append(row)
             cells = [f"{row[f'{n}@{s}'][0]:.2f} / {row[f'{n}@{s}'][1]:.3f}" for s in SCALES for n in names]
             print(f"| {kind} | {seed} | " + " | ".join(cells) + " |", flush=True)
+    held = [r for r in rows if r["kind"] != "three_planes"]
     for s in SCALES:
-        gain = np.mean([r[f"types@{s}"][0] - r[f"ignore@{s}"][0] for r in rows])
-        gap = np.mean([r[f"ceiling@{s}"][0] - r[f"types@{s}"][0] for r in rows])
-        worst = max(r[f"ceiling@{s}"][0] - r[f"types@{s}"][0] for r in rows)
-        print(f"r{s}: mean gain over ignoring the types {gain:+.2f} dB; gap to the ceiling "
-              f"mean {gap:.2f} dB, worst {worst:.2f} dB")
+        gain = np.mean([r[f"types@{s}"][0] - r[f"ignore@{s}"][0] for r in held])
+        gap = np.mean([r[f"ceiling@{s}"][0] - r[f"types@{s}"][0] for r in held])
+        worst = max(r[f"ceiling@{s}"][0] - r[f"types@{s}"][0] for r in held)
+        line = (f"r{s}, held-out scenes: mean gain over ignoring the types {gain:+.2f} dB; gap to "
+                f"the ceiling mean {gap:.2f} dB, worst {worst:.2f} dB")
+        if args.tlct:
+            over = np.mean([r[f"types-crop@{s}"][0] - r[f"tlct-multi@{s}"][0] for r in held])
+            line += f"; over TLCT multi-focus {over:+.2f} dB"
+        print(line)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)
