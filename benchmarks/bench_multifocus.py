@@ -38,12 +38,24 @@ Tuning: the constants of the lens-type rendering (``TYPE_TAU`` 1.0,
 tuning scene; ``random`` seeds 401-404, ``slanted`` and ``periodic`` were
 never used while tuning.
 
-Figures (seeds 401-402, never used while tuning; 2-core machine shared with
+Figures (``--tlct``; random seeds 401-404, slanted and periodic never used while tuning; 2-core machine shared with
 other jobs, so no timings):
 
-| scene | seed | ignore r1.0 | types r1.0 | ceiling r1.0 | ignore r0.35 | types r0.35 | ceiling r0.35 |
-|---|---|---|---|---|---|---|---|
-FIGURES
+PSNR dB (SSIM in docs/rpbe.md); the last two columns are ``types`` and
+TLCT's multi-focus mode on TLCT's covered pixels.
+
+| scene | seed | ignore r1.0 | types r1.0 | ceiling r1.0 | ignore r0.35 | types r0.35 | ceiling r0.35 | types vs TLCT-mf r1.0 | r0.35 |
+|---|---|---|---|---|---|---|---|---|---|
+| random | 401 | 26.17 | 29.30 | 33.04 | 26.47 | 29.92 | 34.12 | 29.60 vs 26.48 | 30.22 vs 26.80 |
+| random | 402 | 30.22 | 31.06 | 32.89 | 31.42 | 32.61 | 34.93 | 30.74 vs 28.27 | 32.88 vs 29.54 |
+| random | 403 | 28.10 | 30.40 | 33.51 | 28.72 | 31.59 | 35.30 | 30.39 vs 28.37 | 31.60 vs 29.10 |
+| random | 404 | 30.73 | 32.82 | 34.38 | 31.89 | 34.74 | 36.83 | 32.50 vs 29.82 | 34.22 vs 30.81 |
+| slanted | 401 | 35.59 | 37.51 | 39.58 | 36.92 | 39.14 | 41.71 | 37.35 vs 34.80 | 38.82 vs 35.90 |
+| periodic | 401 | 16.69 | 16.42 | 19.13 | 17.34 | 17.06 | 19.97 | 16.50 vs 17.16 | 17.19 vs 17.85 |
+| three_planes (tuning) | 401 | 25.62 | 26.65 | 27.98 | 27.17 | 28.63 | 30.52 | 26.43 vs 24.56 | 28.33 vs 25.90 |
+
+r1.0, held-out scenes: mean gain over ignoring the types +1.67 dB; gap to the ceiling mean 2.50 dB, worst 3.74 dB; over TLCT multi-focus +2.03 dB
+r0.35, held-out scenes: mean gain over ignoring the types +2.05 dB; gap to the ceiling mean 2.97 dB, worst 4.20 dB; over TLCT multi-focus +2.49 dB
 """
 from __future__ import annotations
 
