@@ -38,8 +38,8 @@ Tuning: the constants of the lens-type rendering (``TYPE_TAU`` 1.0,
 tuning scene; ``random`` seeds 401-404, ``slanted`` and ``periodic`` were
 never used while tuning.
 
-Figures (``--tlct``; random seeds 401-404, slanted and periodic never used while tuning; 2-core machine shared with
-other jobs, so no timings):
+Figures (``--tlct``; random seeds 401-404, slanted and periodic never used
+while tuning; a 2-core machine shared with other jobs, so no timings):
 
 PSNR dB (SSIM in docs/rpbe.md); the last two columns are ``types`` and
 TLCT's multi-focus mode on TLCT's covered pixels.
