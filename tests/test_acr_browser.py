@@ -28,7 +28,7 @@ from _acr_helpers import Operator, ServerProcess, make_images  # noqa: E402
 pytestmark = pytest.mark.browser
 PASSWORD = "browser-test-password"
 VIEW_S, VOTE_S = 0.3, 1.5
-TIMEOUT_MS = 20_000
+TIMEOUT_MS = 60_000  # a wait, not a speed check: a loaded 2-core machine needs the slack
 
 # records every change of the subject page's stage with its time (ms)
 STAGE_LOG = """

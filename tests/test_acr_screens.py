@@ -26,7 +26,7 @@ from _acr_helpers import Operator, ServerProcess, make_images  # noqa: E402
 
 pytestmark = pytest.mark.browser
 PASSWORD = "screens-test-password"
-TIMEOUT_MS = 20_000
+TIMEOUT_MS = 60_000  # a wait, not a speed check: a loaded 2-core machine needs the slack
 VOTE_S = 3.0
 # when the vote screen came up (page clock, ms)
 VOTE_START = """
