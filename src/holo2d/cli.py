@@ -230,7 +230,15 @@ def _camera_from_options(o):
     if o.get("inverted") is False:
         geometry["inverted"] = False           # --upright is given too
     given = {}
-    if o["camera"]:
+    from holo2d import raycalib
+    xml = o["camera"] if o["camera"] and raycalib.is_raycalib(o["camera"]) else None
+    if not o["camera"] and not geometry and not o.get("white"):
+        xml = raycalib.beside(o["raw"])
+        if xml:
+            log.info("camera: %s, the RayCalibData file beside the raw", xml)
+    if xml:
+        given = raycalib.camera_keys(xml, _first_image(o["raw"]))
+    elif o["camera"]:
         Camera.load(o["camera"])               # checks the file
         from holo2d.camera import tomllib
         given = dict(tomllib.loads(Path(o["camera"]).read_text()))
@@ -297,7 +305,8 @@ def _first_image(raw):
 @click.option("--optics", type=click.Choice(["auto", "p1", "p2"]), default="auto", show_default=True,
               help="Plenoptic 1.0 (micro-images image the pupil: light-field microscopes, "
                    "Lytro) or 2.0 (focused: micro-images hold scene patches); auto detects it.")
-@click.option("--camera", type=click.Path(dir_okay=False), help="Camera TOML file (SPEC §2).")
+@click.option("--camera", type=click.Path(dir_okay=False),
+              help="Camera TOML file (SPEC §2), or a Raytrix RayCalibData .xml (also used when beside RAW).")
 @click.option("--pitch", type=float, help="Micro-image pitch in pixels (both axes).")
 @click.option("--pitch-x", type=float, help="Pitch along a row.")
 @click.option("--pitch-y", type=float, help="Pitch between rows.")

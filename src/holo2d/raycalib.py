@@ -49,7 +49,8 @@ import numpy as np
 from holo2d.camera import Camera, LensType
 from holo2d.errors import InputError
 
-__all__ = ["read_raycalib", "parse_raycalib", "focus_patches", "is_raycalib", "MAX_BYTES"]
+__all__ = ["read_raycalib", "parse_raycalib", "focus_patches", "is_raycalib", "beside", "camera_keys",
+           "MAX_BYTES"]
 
 #: a RayCalibData file is about 2 kB; anything far larger is not one
 MAX_BYTES = 1 << 20
@@ -277,3 +278,18 @@ def _lens_types(nodes, cam: Camera, bx, by, turn: float, name: str) -> tuple:
                              "lens lattice")
         out.append(LensType(offset=(k, l), focus_patch=m, depth_range=rng))
     return tuple(out)
+
+
+def beside(raw) -> Path | None:
+    """The RayCalibData file beside a raw (same stem, ``.xml``), or None."""
+    try:
+        raw = Path(raw)
+        xml = raw.with_suffix(".xml")
+        return xml if raw.is_file() and xml.is_file() else None
+    except (TypeError, ValueError, OSError):
+        return None
+
+
+def camera_keys(path, raw_image) -> dict:
+    """The camera keys (SPEC §2) of a RayCalibData file for ``raw_image`` (a prior)."""
+    return read_raycalib(path, np.shape(raw_image)).to_dict()
