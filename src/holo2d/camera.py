@@ -463,7 +463,7 @@ class Camera:
     def from_dict(cls, d: dict) -> "Camera":
         """Build a camera from SPEC §2 keys (unknown keys are refused)."""
         fields = {f.name for f in dataclasses.fields(cls)}
-        extra = set(d) - fields - {"confidence", "pitch"}
+        extra = set(d) - fields - {"confidence", "pitch", "lens_types_confidence"}
         if extra:
             raise InputError(f"unknown camera keys {sorted(extra)}; expected {sorted(fields)}")
         d = dict(d)
@@ -472,6 +472,7 @@ class Camera:
             d.setdefault("pitch_x", p)
             d.setdefault("pitch_y", p)
         d.pop("confidence", None)
+        d.pop("lens_types_confidence", None)
         if "pitch_x" not in d:
             raise InputError("camera has no pitch_x; give the micro-image pitch in pixels")
         return cls(**d)

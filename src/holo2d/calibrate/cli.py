@@ -29,8 +29,11 @@ log = logging.getLogger("holo2d.calibrate")
               help="The grid type, if known: held fixed, the rest detected.")
 @click.option("--rotation", type=float, default=None, help="The grid rotation (degrees), if known.")
 @click.option("--inverted/--upright", default=None, help="Inverted (Keplerian) micro-images, if known.")
+@click.option("--camera", "camera_file", type=click.Path(dir_okay=False), default=None,
+              help="Camera TOML or Raytrix RayCalibData .xml: what it gives is held (its lens types too), "
+                   "the rest detected.")
 @common_options
-def calibrate_command(raw, as_json, white, save_camera, pitch, grid, rotation, inverted):
+def calibrate_command(raw, as_json, white, save_camera, pitch, grid, rotation, inverted, camera_file=None):
     """Detect the micro-lens grid of RAW: pitch, offset, rotation, grid, inversion, crop, aperture.
 
     What is given (--pitch, --grid, --rotation, --inverted/--upright) is held
@@ -52,6 +55,8 @@ def calibrate_command(raw, as_json, white, save_camera, pitch, grid, rotation, i
     given = {k: v for k, v in (("pitch", pitch), ("grid", grid), ("rotation", rotation),
                                ("inverted", inverted)) if v is not None}
     image = read_image(raw)
+    if camera_file:
+        given = dict(_camera_keys(camera_file, image), **given)
     wimg = read_image(white) if white else None
     result = calibrate(image, white=wimg, given=given)
     d = result.diagnostics
@@ -78,3 +83,22 @@ def calibrate_command(raw, as_json, white, save_camera, pitch, grid, rotation, i
     click.echo("aperture    " + (f"radius {cam.aperture_radius:.2f} px (dark gaps between the micro-images)"
                                  if cam.aperture_radius is not None else "none (the micro-images fill their cells)"))
     click.echo(f"confidence  {result.confidence:.2f}")
+    lt = d.get("lens_types", {})
+    click.echo("lens types  " + (", ".join(f"{list(t.offset)} focus {t.focus_patch:.2f}" for t in cam.lens_types)
+                                 + f" (confidence {lt.get('confidence', 0):.2f}, {lt.get('from')})"
+                                 if cam.lens_types else "one (all micro-images alike)"))
+
+
+def _camera_keys(path, image) -> dict:
+    """The keys a camera file gives (TOML, or RayCalibData XML for this raw), as a prior."""
+    from pathlib import Path
+
+    from holo2d import raycalib
+    from holo2d.camera import Camera, tomllib
+    if raycalib.is_raycalib(path):
+        return raycalib.camera_keys(path, image)
+    Camera.load(path)                                  # checks the file
+    d = dict(tomllib.loads(Path(path).read_text()))
+    for key in ("confidence", "lens_types_confidence"):
+        d.pop(key, None)
+    return d

@@ -45,9 +45,13 @@ class Calibration:
     diagnostics: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        """The SPEC §2 camera keys plus ``confidence`` (``holo2d calibrate --json``)."""
+        """The SPEC §2 camera keys plus ``confidence`` (``holo2d calibrate --json``), and
+        ``lens_types`` (``[]`` for one type) with ``lens_types_confidence``."""
         d = self.camera.to_dict()
         d["confidence"] = round(float(self.confidence), 4)
+        if "lens_types" in self.diagnostics:   # the lens types, none for a one-type raw
+            d["lens_types"] = d.get("lens_types", [])
+            d["lens_types_confidence"] = round(float(self.diagnostics["lens_types"]["confidence"]), 4)
         return d
 
 
@@ -73,7 +77,7 @@ def _check(image, what="image") -> np.ndarray:
 
 #: the camera keys a user can give as a prior (:func:`calibrate`'s ``given``)
 GIVEN_KEYS = ("pitch_x", "pitch_y", "offset_x", "offset_y", "rotation", "grid", "inverted", "crop",
-              "rotate180", "aperture_radius", "vignetting")
+              "rotate180", "aperture_radius", "vignetting", "lens_types")
 
 
 def _given(given) -> dict:
@@ -90,6 +94,9 @@ def _given(given) -> dict:
         if d.get("grid") == "square":
             d.setdefault("pitch_y", p)
     d.pop("confidence", None)
+    d.pop("lens_types_confidence", None)
+    if not d.get("lens_types", True):
+        d.pop("lens_types")
     unknown = sorted(set(d) - set(GIVEN_KEYS))
     if unknown:
         raise InputError(f"unknown camera keys {unknown}; expected some of {list(GIVEN_KEYS)}")
@@ -358,6 +365,11 @@ def calibrate(image, white=None, given=None) -> Calibration:
     implied = {"pitch_y"} if "pitch_x" in prior else set()      # from the grid
     diag["detected"] = [k for k in ("pitch_x", "pitch_y", "offset_x", "offset_y", "rotation", "grid", "inverted",
                                     "aperture_radius", "vignetting") if k not in prior and k not in implied]
+    # ---- lens types of a multi-focus camera (SPEC §2): given, or from the sub-lattices' sharpness
+    from holo2d.calibrate.lens_types import with_lens_types
+    t_l = time.perf_counter()
+    cam, diag["lens_types"] = with_lens_types(image, cam, prior)
+    diag["seconds"]["lens_types"] = round(time.perf_counter() - t_l, 3)
     conf = _confidence(diag, shifts)
     return Calibration(camera=cam, confidence=conf, diagnostics=diag)
 
