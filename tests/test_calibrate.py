@@ -69,7 +69,8 @@ def test_crop_is_the_window_of_complete_micro_images(raw, cal):
 
 def test_to_dict_has_the_spec_keys_and_confidence(cal):
     d = cal.to_dict()
-    assert set(d) == SPEC_KEYS | {"confidence"}
+    assert set(d) == SPEC_KEYS | {"confidence", "lens_types", "lens_types_confidence"}
+    assert d["lens_types"] == []                 # a one-type raw (SPEC §2 lens_types)
     assert Camera.from_dict(d).grid == "hex"
 
 
@@ -120,7 +121,7 @@ def test_white_image_must_match_the_raw(raw):
 def test_cli_json_prints_spec_keys_and_confidence(raw, raw_file, cli, capsys):
     assert cli(["calibrate", raw_file, "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
-    assert set(d) == SPEC_KEYS | {"confidence"}
+    assert set(d) == SPEC_KEYS | {"confidence", "lens_types", "lens_types_confidence"}
     assert errors(Camera.from_dict(d), raw[1])["pitch"] <= 0.02
 
 

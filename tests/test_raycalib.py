@@ -209,3 +209,46 @@ def test_real_xml_offset_is_y_up_on_the_image():
     assert _lattice_distance(found, (w / 2 + ox, h / 2 - oy)) < 4.0
     assert _lattice_distance(found, (w / 2 + ox, h / 2 + oy)) > 10.0
     assert _lattice_distance(found, (w / 2 - ox, h / 2 + oy)) > 10.0
+
+
+def _cli(args):
+    from holo2d.cli import main
+    try:
+        main([str(a) for a in args])
+    except SystemExit as exc:
+        return exc.code
+    return 0
+
+
+def test_extract_reads_the_xml_given_or_beside_the_raw(tmp_path, caplog, capsys):
+    import logging
+
+    from holo2d.io import read_image, write_image
+    from holo2d.synth import synthesize
+    syn = synthesize("three_planes", camera=Camera(pitch_x=30.0, grid="hex"), micro_images=(10, 8))
+    h, w = syn.raw.shape[:2]
+    cam = syn.camera
+    write_image(tmp_path / "shot.png", syn.raw)
+    (tmp_path / "cam.toml").write_text("")
+    cam.save(tmp_path / "cam.toml")
+    xml = _xml(offset=(cam.offset_x - w / 2, h / 2 - cam.offset_y), diameter=cam.pitch_x, types=())
+    (tmp_path / "given.xml").write_text(xml)
+    assert parse_raycalib(xml, (h, w)).centre(0, 0) == pytest.approx(cam.centre(0, 0))
+    assert _cli(["extract", tmp_path / "shot.png", "-o", tmp_path / "a.png", "--method", "ave",
+                 "--camera", tmp_path / "cam.toml"]) == 0
+    assert _cli(["extract", tmp_path / "shot.png", "-o", tmp_path / "b.png", "--method", "ave",
+                 "--camera", tmp_path / "given.xml"]) == 0
+    np.testing.assert_array_equal(read_image(tmp_path / "a.png"), read_image(tmp_path / "b.png"))
+    # beside the raw, with the raw's stem: used when no geometry is given, and -v says so
+    (tmp_path / "shot.xml").write_text(xml)
+    with caplog.at_level(logging.INFO, logger="holo2d"):
+        assert _cli(["extract", tmp_path / "shot.png", "-o", tmp_path / "c.png", "--method", "ave", "-v"]) == 0
+    assert "RayCalibData file beside the raw" in caplog.text
+    np.testing.assert_array_equal(read_image(tmp_path / "a.png"), read_image(tmp_path / "c.png"))
+    # a broken one beside the raw: one line naming the element, exit 2, no output
+    (tmp_path / "shot.xml").write_text(_xml(drop="diameter"))
+    capsys.readouterr()
+    assert _cli(["extract", tmp_path / "shot.png", "-o", tmp_path / "d.png", "--method", "ave"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "<diameter>" in err and "\n" not in err
+    assert not (tmp_path / "d.png").exists()
