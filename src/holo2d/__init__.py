@@ -35,6 +35,7 @@ _LAZY = {
     "read": ("holo2d.api", "read"), "render": ("holo2d.api", "render"),
     "Camera": ("holo2d.camera", "Camera"), "LightField": ("holo2d.camera", "LightField"),
     "light_field": ("holo2d.camera", "light_field"),
+    "read_raycalib": ("holo2d.raycalib", "read_raycalib"),   # Raytrix RayCalibData XML -> Camera
     "read_image": ("holo2d.io", "read_image"), "read_sequence": ("holo2d.io", "read_sequence"),
     "write_image": ("holo2d.io", "write_image"),
     "rpbe": ("holo2d.render.rpbe", "rpbe"),           # the default all-in-focus method

@@ -26,15 +26,16 @@ Method (:func:`detect_lens_types`):
    where ``F >= F_MIN`` and the sub-lattice explains at least ``ETA_MIN`` of
    the residuals' variance.
 3. **Focus per type.**  Only then the patch size ``M`` of every micro-image
-   is estimated (:func:`holo2d.patches.patch_sizes`, the thesis's chain),
-   its median per tile taken as the tile's depth, and the three focus
-   patches ``M_t`` are fitted to the tiles' sub-lattice means by the model
-   ``r_t = -a (g_t - mean(g))`` with ``g_t = b_t^2 / (b_t^2 + b0^2)``,
-   ``b_t = |M - M_t|`` (the thin-lens disc of SPEC §2; ``b0`` = 2 px, the
-   scale of the sharpness band, beyond which the band is gone and the
-   residual saturates), by exhaustive search on a 0.25 px grid.  A focus
-   outside the depths the scene shows is an extrapolation (reported in the
-   diagnostics as ``depths``).
+   is estimated (:func:`holo2d.patches.patch_sizes`, the thesis's chain) and
+   the three focus patches ``M_t`` are fitted to the residuals by the model
+   ``r_i = 1.5 a (h_c(i) - mean_t h_t)`` with ``h_t = band_loss(|M_i - M_t|)``
+   (:func:`band_loss`: the band's loss under the thin-lens disc of SPEC §2)
+   and a free scale ``a`` (noise and texture compress the residuals), by
+   exhaustive search on a 0.25 px grid over 0.1-0.5 pitch (:func:`_fit_focus`).
+   The order of the focus patches needs depth variation in the scene: at a
+   single depth only the sharpest sub-lattice is known (the two blurred types
+   could lie on either side), and a focus outside the depths the scene shows
+   is an extrapolation (the diagnostics' ``depths`` give that range).
 
 Cost: one difference of Gaussians on the micro-images' central discs and
 a few array operations; the patch sizes only on multi-focus raws, on at most
@@ -55,7 +56,7 @@ __all__ = ["LensTypeDetection", "detect_lens_types", "F_MIN", "ETA_MIN"]
 #: pooled F ratio (between / within sub-lattices) from which a raw is multi-focus
 F_MIN = 2.5
 #: fraction of the sharpness residuals' variance the sub-lattice must explain
-ETA_MIN = 0.2
+ETA_MIN = 0.1
 #: tiles of TILE x TILE micro-images: regions of about one depth
 TILE = 6
 #: at most this many micro-images per side are used (the central ones)
@@ -143,9 +144,8 @@ def _neighbour_residual(S: np.ndarray, ls: np.ndarray) -> np.ndarray:
     return R
 
 
-def _tiles(R: np.ndarray, colour: np.ndarray, extra=None):
-    """Per tile of TILE x TILE: sub-lattice means (3,), counts (3,), within SS, n; and the
-    tile's median of ``extra`` (L, K) where given."""
+def _tiles(R: np.ndarray, colour: np.ndarray):
+    """Per tile of TILE x TILE: sub-lattice means (3,), counts (3,), within SS, n."""
     L, K = R.shape
     out = []
     for l in range(1, L - 1, TILE):
@@ -158,8 +158,7 @@ def _tiles(R: np.ndarray, colour: np.ndarray, extra=None):
                 continue
             means = np.array([r[ok & (c == t)].mean() for t in range(3)])
             within = sum(((r[ok & (c == t)] - means[t]) ** 2).sum() for t in range(3))
-            depth = float(np.nanmedian(extra[l:l + TILE, k:k + TILE])) if extra is not None else math.nan
-            out.append((means, counts, within, int(ok.sum()), depth))
+            out.append((means, counts, within, int(ok.sum())))
     return out
 
 
@@ -167,7 +166,7 @@ def _f_ratio(tiles):
     """Pooled F ratio and eta^2 of the sub-lattice over the tiles (means centred per tile)."""
     between = within = 0.0
     n = 0
-    for means, counts, w, nt, _ in tiles:
+    for means, counts, w, nt in tiles:
         grand = (means * counts).sum() / counts.sum()
         between += float((counts * (means - grand) ** 2).sum())
         within += w
