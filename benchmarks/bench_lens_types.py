@@ -55,7 +55,7 @@ def main(argv=None):
         for _ in range(a.repeat):
             cal = calibrate(raw)
             s = cal.diagnostics["seconds"]
-            total.append(s["total"] + s["lens_types"])
+            total.append(s["total"])
             lens.append(s["lens_types"])
         lt = cal.diagnostics["lens_types"]
         ratio = statistics.median(l / t for l, t in zip(lens, total))

@@ -370,6 +370,7 @@ def calibrate(image, white=None, given=None) -> Calibration:
     t_l = time.perf_counter()
     cam, diag["lens_types"] = with_lens_types(image, cam, prior)
     diag["seconds"]["lens_types"] = round(time.perf_counter() - t_l, 3)
+    diag["seconds"]["total"] = round(time.perf_counter() - t_start, 3)
     conf = _confidence(diag, shifts)
     return Calibration(camera=cam, confidence=conf, diagnostics=diag)
 
