@@ -252,3 +252,19 @@ def test_extract_reads_the_xml_given_or_beside_the_raw(tmp_path, caplog, capsys)
     err = capsys.readouterr().err.strip()
     assert "<diameter>" in err and "\n" not in err
     assert not (tmp_path / "d.png").exists()
+
+
+@pytest.mark.real
+@real
+def test_real_calibrate_json_with_the_xml_lists_three_lens_types(capsys):
+    """`calibrate --camera sc2_klein.xml --json`: hex, pitch 34.865, three lens types, their
+    focus from the XML's depth ranges (near type 0 the largest patch size), on the raw's
+    numbering after the crop of complete micro-images."""
+    assert _cli(["calibrate", R42 / "sc2_klein.png", "--camera", R42 / "sc2_klein.xml", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["grid"] == "hex" and d["pitch_x"] == pytest.approx(34.865, abs=1e-3)
+    assert len(d["lens_types"]) == 3 and d["lens_types_confidence"] == 1.0
+    focus = [t["focus_patch"] for t in d["lens_types"]]
+    assert focus == sorted(focus, reverse=True)
+    cam = Camera.from_dict({k: v for k, v in d.items() if k != "lens_types_confidence"})
+    assert sorted(int(cam.lens_type(*t["offset"])) for t in d["lens_types"]) == [0, 1, 2]

@@ -210,7 +210,7 @@ def calibrate(image, white=None, given=None) -> Calibration:
     if {"pitch_x", "rotation", "grid"} <= set(prior):
         # the lattice is given: nothing of it is re-detected, the offset (where missing) is one
         # fit of the tiles' phases at that lattice
-        return _on_the_given_lattice(a, src, prior, raw_shape, diag, t_start)
+        return _on_the_given_lattice(image, a, src, prior, raw_shape, diag, t_start)
     _load_stages()
 
     # ---- 1-3. dominant lattice (lens or content repeat), cut map, lens scale
@@ -390,14 +390,19 @@ def calibrate(image, white=None, given=None) -> Calibration:
     implied = {"pitch_y"} if "pitch_x" in prior else set()      # from the grid
     diag["detected"] = [k for k in ("pitch_x", "pitch_y", "offset_x", "offset_y", "rotation", "grid", "inverted",
                                     "aperture_radius", "vignetting") if k not in prior and k not in implied]
-    # ---- lens types of a multi-focus camera (SPEC §2): given, or from the sub-lattices' sharpness
+    cam = _lens_type_stage(image, cam, prior, diag, t_start)
+    conf = _confidence(diag, shifts)
+    return Calibration(camera=cam, confidence=conf, diagnostics=diag)
+
+
+def _lens_type_stage(image, cam: Camera, prior: dict, diag: dict, t_start: float) -> Camera:
+    """The lens types of a multi-focus camera (SPEC §2): given, or from the sub-lattices' sharpness."""
     from holo2d.calibrate.lens_types import with_lens_types
     t_l = time.perf_counter()
     cam, diag["lens_types"] = with_lens_types(image, cam, prior)
     diag["seconds"]["lens_types"] = round(time.perf_counter() - t_l, 3)
     diag["seconds"]["total"] = round(time.perf_counter() - t_start, 3)
-    conf = _confidence(diag, shifts)
-    return Calibration(camera=cam, confidence=conf, diagnostics=diag)
+    return cam
 
 
 def _given_pitches(prior: dict, grid: str):
@@ -406,7 +411,7 @@ def _given_pitches(prior: dict, grid: str):
     return px, float(prior.get("pitch_y", px * (math.sqrt(3) / 2 if grid == "hex" else 1.0)))
 
 
-def _on_the_given_lattice(a, src, prior: dict, raw_shape, diag: dict, t_start: float) -> Calibration:
+def _on_the_given_lattice(image, a, src, prior: dict, raw_shape, diag: dict, t_start: float) -> Calibration:
     """The calibration where pitch, rotation and grid are given: used as they are.
 
     The offset, where it is not given, is measured by :func:`holo2d.calibrate.fit.fit_lattice`
@@ -479,6 +484,7 @@ def _on_the_given_lattice(a, src, prior: dict, raw_shape, diag: dict, t_start: f
     diag["detected"] = [k for k in ("offset_x", "offset_y", "inverted", "aperture_radius", "vignetting")
                         if k not in prior]
     diag["implied"] = sorted(implied)
+    cam = _lens_type_stage(image, cam, prior, diag, t_start)
     return Calibration(camera=cam, confidence=float(conf), diagnostics=diag)
 
 
