@@ -41,7 +41,7 @@ REGISTRY: dict[str, Method] = {}
 
 #: modules that register methods when imported (in SPEC §5 order)
 _METHOD_MODULES = ("holo2d.render.texture", "holo2d.render.dapbe", "holo2d.render.depth",
-                   "holo2d.render.rpbe", "holo2d.render.plenoptic1")
+                   "holo2d.render.rpbe", "holo2d.render.superres", "holo2d.render.plenoptic1")
 _loaded = False
 #: the module that registers each method, so that :func:`get` imports only that one
 #: (tests/test_rpbe.py checks this table against the registry)
@@ -49,6 +49,7 @@ MODULE_OF = {"ave": "holo2d.render.texture", "vsbe": "holo2d.render.texture",
              "sspe": "holo2d.render.texture", "sspbe": "holo2d.render.texture",
              "dapbe": "holo2d.render.dapbe", "dme": "holo2d.render.depth",
              "dbe": "holo2d.render.depth", "rpbe": "holo2d.render.rpbe",
+             "superres": "holo2d.render.superres",
              "refocus": "holo2d.render.plenoptic1"}
 
 
