@@ -59,8 +59,9 @@ TAU = 0.05
 LAM = 0.01
 #: weight of the pull towards the RPBe image (holds pixels no sample constrains)
 ANCHOR = 0.01
-#: conjugate-gradient steps (converged: 16 steps gave the same PSNR within 0.01 dB)
-ITERS = 8
+#: conjugate-gradient steps (on the tuning scene: 2 / 4 / 8 / 16 steps gave 23.84 / 23.96 / 23.99 /
+#: 24.00 dB; each step costs about one RPBe)
+ITERS = 4
 #: Rec. 601 luma
 LUMA = np.array([0.299, 0.587, 0.114])
 
