@@ -1,6 +1,7 @@
 """Super-resolution against RPBe and TLCT on fine-texture scenes: PSNR/SSIM vs ground truth, time.
 
-Run:  python benchmarks/bench_superres.py [--seeds 101,102,...] [--tlct PATH] [--json FILE]
+Run:  python benchmarks/bench_superres.py [--seeds 101,102,...] [--no-tlct] [--json FILE]
+      python benchmarks/bench_superres.py --seeds 107 --gallery docs/gallery   (docs/gallery.md's crops)
 
 Scenes (:func:`fine_scene`, made here, never used to set the constants,
 which came from ``random`` seed 11): 3-12 opaque or masked layers, front
@@ -175,6 +176,33 @@ def _scores(gt, img, rect):
     return tuple(float(v) for v in full + low)
 
 
+def gallery(seed, folder, size=160, micro=(22, 20)):
+    """Crops of the raw, RPBe, super-resolved and ground truth of one scene, 2x nearest."""
+    cam = camera_for(seed)
+    K, L = micro
+    shape = (int(math.ceil((L - 1) * cam.pitch_y + cam.pitch_y + 1)),
+             int(math.ceil((K - 1) * cam.pitch_x + 1.5 * cam.pitch_x + 1)))
+    scene = fine_scene(shape, float(np.mean(cam.mu)), seed)
+    raw = render_raw(scene, cam, shape, aperture=0.9)
+    gt = ground_truth(scene, cam, shape)
+    lf = light_field(preprocess(raw, cam), cam)
+    img_r, img_s = rpbe(lf), superres(lf)
+    x0, y0 = (int(v) for v in lf.extent[:2])
+    r0, c0 = (gt.shape[0] - size) // 2, (gt.shape[1] - size) // 2
+    crops = {"raw": raw[y0 + r0:y0 + r0 + size, x0 + c0:x0 + c0 + size]}
+    for name, img in (("rpbe", img_r), ("superres", img_s), ("gt", gt)):
+        crops[name] = img[r0:r0 + size, c0:c0 + size]
+    os.makedirs(folder, exist_ok=True)
+    out = {}
+    for name, img in crops.items():
+        big = np.repeat(np.repeat(np.clip(img, 0, 1), 2, 0), 2, 1)
+        path = os.path.join(folder, f"superres_{name}.png")
+        write_image(path, big)
+        out[name] = path
+    rect = (r0, r0 + size, c0, c0 + size)
+    return out, _scores(gt, img_r, rect)[:2], _scores(gt, img_s, rect)[:2]
+
+
 def run_case(seed, tlct=True, micro=(22, 20)):
     cam = camera_for(seed)
     K, L = micro
@@ -223,7 +251,12 @@ def main(argv=None):
     ap.add_argument("--seeds", default="101,102,103,104,105,106")
     ap.add_argument("--no-tlct", action="store_true")
     ap.add_argument("--json")
+    ap.add_argument("--gallery", metavar="FOLDER", help="write the gallery crops of the first seed")
     args = ap.parse_args(argv)
+    if args.gallery:
+        paths, r, s_ = gallery(int(args.seeds.split(",")[0]), args.gallery)
+        print(f"crop: RPBe {r[0]:.2f} dB / {r[1]:.3f}, superres {s_[0]:.2f} dB / {s_[1]:.3f}; {paths}")
+        return
     rows = []
     print("| seed | pitch | inv | layers | M | RPBe r1.0 dB / SSIM | superres r1.0 | TLCT r1.0 | "
           "RPBe r0.35 dB | superres r0.35 | TLCT r0.35 | time RPBe / superres s |")
