@@ -26,10 +26,21 @@ plane, about the raw's resolution) and after an exact area downscale of
 that rectangle to 0.35 (r0.35).  Times are wall seconds per call in this
 process, RPBe and super-resolution alternated, best of 2.
 
-Measured (commit of this file, load average about 5-9 on 2 cores; TLCT
-v1.7.0, ``--mode one``; seeds 101-106)::
+Measured (load average about 5-9 on 2 cores, so the times are noisy; TLCT
+v1.7.0, ``--mode one``; 4 CG steps; seeds 101-106, in this order)::
 
-    see docs/superres.md for the table this prints
+    | seed | pitch | inv | layers | M | RPBe r1.0 dB / SSIM | superres r1.0 | TLCT r1.0 | RPBe r0.35 dB | superres r0.35 | TLCT r0.35 | time RPBe / superres s |
+    |---|---|---|---|---|---|---|---|---|---|---|---|
+    | 103 | 26 | y | 9 | 3.4-9.8 | 16.51 / 0.328 | 16.74 / 0.366 | 15.53 / 0.199 | 21.52 | 21.81 | 19.41 | 0.045 / 0.527 |
+    | 104 | 32 |  | 7 | 4.2-11.1 | 15.67 / 0.264 | 15.93 / 0.312 | 14.87 / 0.195 | 21.14 | 21.57 | 19.00 | 0.130 / 2.433 |
+    | 105 | 26 |  | 10 | 3.3-9.8 | 15.81 / 0.269 | 15.95 / 0.317 | 15.08 / 0.176 | 21.36 | 21.61 | 19.48 | 0.110 / 1.362 |
+    | 106 | 32 | y | 11 | 4.1-12.1 | 15.90 / 0.291 | 16.21 / 0.351 | 14.94 / 0.158 | 21.57 | 22.08 | 19.20 | 0.091 / 1.112 |
+    | 101 | 26 |  | 10 | 3.3-9.8 | 20.02 / 0.585 | 20.42 / 0.609 | 18.81 / 0.477 | 23.82 | 24.45 | 21.59 | 0.061 / 0.789 |
+    | 102 | 32 | y | 11 | 4.7-12.1 | 15.15 / 0.284 | 15.20 / 0.310 | 14.77 / 0.195 | 22.51 | 22.72 | 21.25 | 0.108 / 1.435 |
+
+Super-resolution over RPBe: +0.05 to +0.40 dB, SSIM +0.02 to +0.06 at r1.0;
+over TLCT: +0.4 to +1.6 dB, SSIM +0.11 to +0.19 at r1.0, +1.5 to +2.9 dB at
+r0.35; 12-19x RPBe's time.
 """
 from __future__ import annotations
 
