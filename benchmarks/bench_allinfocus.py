@@ -2,7 +2,7 @@
 
 Run:  python benchmarks/bench_allinfocus.py [--seed S] [--quick] [--ablation] [--json FILE]
 
-The scene classes of issue 15, rendered with :func:`holo2d.synth.synthesize`
+The scene classes RPBe was made for, rendered with :func:`holo2d.synth.synthesize`
 (SPEC §4 ground truth):
 
 * ``hexc``: hexagonal grid, pitch 32, 40 x 31 circular micro-images

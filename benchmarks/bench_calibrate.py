@@ -1,4 +1,4 @@
-"""Speed and accuracy of the automatic calibration (issues 6 and 16).
+"""Speed and accuracy of the automatic calibration.
 
 Run:  python benchmarks/bench_calibrate.py [--repeat N] [--sweep N] [--seed S] [--apertures]
       [--circular N] [--dapbe] [--real] [--no-speed]
@@ -11,25 +11,25 @@ Run:  python benchmarks/bench_calibrate.py [--repeat N] [--sweep N] [--seed S] [
   cores) beside it because the machine is shared.  Target: under 2 s.
 * ``--sweep N``: N random raws (pitch 12-80, rotation -3..3, both grids and
   signs, noise 0-0.02, vignetting 0-0.4, about 24 micro-images across,
-  at most 2000 px) and the distribution of the errors against the issue's
+  at most 2000 px) and the distribution of the errors against the
   limits (pitch 0.02 px, rotation 0.05 deg, offset 0.3 px).
 * ``--apertures`` (with ``--sweep``): half the raws (the same cameras and
   scenes as without it) get circular micro-images with dark gaps, radius
   0.8-0.95 of half the pitch.
-* ``--circular N``: N raws of issue 16's class (hexagonal circular
+* ``--circular N``: N raws of the circular class (hexagonal circular
   micro-images, pitch 32 x 27.71, 40 x 31 of them, upright and inverted,
   vignetting, noise, Bayer mosaics): pitch within 0.05 px, grid and
   inversion right.
 * Every sweep also counts the wrong grids (a lattice more than 1 px off or
-  of the other type) and their confidence: none may reach 0.9 (issue 16);
+  of the other type) and their confidence: none may reach 0.9 (the confidence below which a grid is warned about);
   a refused raw (InputError) is no wrong grid.
 * ``--real``: the seven real-image checks' images, with the detected
   aperture radius and the time per image.
 * ``--dapbe`` (with ``--sweep`` or ``--circular``): per case also the PSNR against the
   ground truth (SPEC §4, 200 px high) of DAPBe with the detected camera
   (its origin moved to its micro-image nearest the true origin, so that
-  both outputs have the same frame) and with the true one; the issue asks
-  for at most 0.3 dB between them.
+  both outputs have the same frame) and with the true one; at most 0.3 dB
+  between them is the target.
 """
 from __future__ import annotations
 

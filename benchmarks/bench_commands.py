@@ -1,4 +1,4 @@
-"""Whole commands, process start to file written (issue 17): wall, CPU, cores busy, peak memory.
+"""Whole commands, process start to file written: wall, CPU, cores busy, peak memory.
 
     python benchmarks/bench_commands.py [--baseline-src DIR] [--repeat 3] [--cases small,big,...]
 
@@ -14,7 +14,7 @@ the machine weighs on both alike.
 
 The scenes are made with ``holo2d synth`` into ``--data`` (default
 /tmp/holo2d-bench-commands) on first use: hexagonal grids of circular
-micro-images (``--aperture 0.95``) as the issue asks, and the square pitch-75
+micro-images (``--aperture 0.95``), the hardest common case, and the square pitch-75
 raw of the real-size case.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Speed and memory of DAPBe (issue 5 targets), against its first straightforward version.
+"""Speed and memory of DAPBe, against its first straightforward version.
 
 Run:  python benchmarks/bench_dapbe.py [--repeat N] [--cold]
 

@@ -1,4 +1,4 @@
-"""Speed of the depth-based methods DMe and DBe (issue 7 targets).
+"""Speed of the depth-based methods DMe and DBe, against their targets.
 
 Run:  python benchmarks/bench_depth.py [--large] [--only dme|dbe]
 

@@ -1,7 +1,7 @@
-"""Speed of the quality metrics (issue 8): one 1920x1080 image, and a 52-image 1080p set.
+"""Speed of the quality metrics: one 1920x1080 image, and a 52-image 1080p set.
 
 Targets: NIQE, BRISQUE and AQI of a 1920 x 1080 image each under 1 s, hiq
-under 0.5 s (issue 19); the metrics of a 52-image study set (thesis Table 5.8
+under 0.5 s; the metrics of a 52-image study set (thesis Table 5.8
 size, 1080p) under a minute.
 
 Run with pytest-benchmark::

@@ -1,4 +1,4 @@
-"""Per-frame speed of video / sequence extraction, and the single-frame command (issue 5).
+"""Per-frame speed of video / sequence extraction, and the single-frame command.
 
 Run:  python benchmarks/bench_sequence.py [--frames N] [--repeat R]
 
@@ -18,7 +18,7 @@ frame size of thesis Table 5.6), the textured slanted surface of
   / N is not separable from outside, so the process reports its own timings:
   the whole run, and the steady per-frame time after the first frame.
   ``--repeat`` such processes: each one's steady time, and the median run in
-  full (issue 17's figure is a median).
+  full (the figure quoted is that median: one process can be much slower than the next).
 * ``serial loop``: in that same process, the same frames extracted by the
   plain loop read -> prepare -> render -> write (no prefetch, one frame at a
   time on all threads, no writer thread): the baseline for
@@ -128,7 +128,7 @@ def main(argv):
         _timed([sys.executable, str(tmp / "floor.py")])              # fill its cache
         floor = [float(_timed([sys.executable, str(tmp / "floor.py")])[1]) for _ in range(repeat)]
         seqs = []
-        for r in range(repeat):   # the issue's figure is a median of runs: one process each
+        for r in range(repeat):   # the figure quoted is a median of runs: one process each
             out = tmp / f"out{r}"
             out.mkdir()
             _, stdout = _timed([sys.executable, "-c", CHILD, str(frames), str(out),

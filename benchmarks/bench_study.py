@@ -1,4 +1,4 @@
-"""Speed of the study pipeline (issue 9): the six synthetic scenes, cold and cached.
+"""Speed of the study pipeline: the six synthetic scenes, cold and cached.
 
 Target: the study of the 6 small synthetic scenes (the CI configuration of
 ``tests/test_study_pipeline.py``: H = 192, up to 2 planes, 2 workers) in well

@@ -1,4 +1,4 @@
-"""Speed of the synthetic camera (issue 3): ``python benchmarks/bench_synth.py``.
+"""Speed of the synthetic camera: ``python benchmarks/bench_synth.py``.
 
 Targets (2-core machine): a 1200 x 900 raw of 3 layers at 4 x 4 super-sampling
 in under 3 s; a 7240 x 5433 raw (Georgiev size, pitch 75) in under 60 s and

@@ -1,4 +1,4 @@
-"""Speed and memory of the texture methods (issue 4 targets).
+"""Speed and memory of the texture methods, against their targets.
 
 Run:  python benchmarks/bench_texture.py [--reference]
 

@@ -69,7 +69,7 @@ def random_cases(n: int, seed: int = 1, max_side: int = 2000, apertures: bool = 
 
 
 def circular_cases(n: int, seed: int = 1) -> list[dict]:
-    """``n`` raws of issue 16's class: hexagonal circular micro-images with dark gaps.
+    """``n`` raws of the circular class: hexagonal circular micro-images with dark gaps.
 
     Pitch 32 x 27.71, 40 x 31 micro-images, the three-planes or the slanted
     scene, upright and inverted; radius 0.8-0.95 of half the pitch,

@@ -1,11 +1,11 @@
-"""The test images of issue 8's reference table (scikit-image 0.26 sample images)."""
+"""The test images of the metrics' reference table (scikit-image 0.26 sample images)."""
 import functools
 
 import numpy as np
 from scipy.ndimage import gaussian_filter
 from skimage import color, data
 
-#: image -> (NIQE, BRISQUE, AQI), computed with established implementations (issue 8)
+#: image -> (NIQE, BRISQUE, AQI), computed with established implementations (docs/metrics.md)
 REFERENCE = {
     "camera": (3.0964, -7.3090, 0.003531),
     "camera blur": (8.0371, 60.0529, 0.000975),
@@ -27,7 +27,7 @@ REFERENCE = {
 
 @functools.lru_cache(maxsize=None)
 def reference_image(name: str) -> np.ndarray:
-    """Gray uint8 test image as the issue defines it (read-only)."""
+    """Gray uint8 test image as the reference table defines it (read-only)."""
     base, _, kind = name.partition(" ")
     x = getattr(data, base)()
     g = x if x.ndim == 2 else np.round(color.rgb2gray(x) * 255).astype(np.uint8)

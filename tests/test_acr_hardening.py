@@ -1,4 +1,4 @@
-"""The ACR app against the defects an attack test found (issue 21), one test per defect."""
+"""The ACR app against the defects an attack test found, one test per defect."""
 from __future__ import annotations
 
 import csv

@@ -1,4 +1,4 @@
-"""The operator's pages as HTML (issue 22): results, forms that keep what was typed, labels."""
+"""The operator's pages as HTML: results, forms that keep what was typed, labels."""
 from __future__ import annotations
 
 import csv

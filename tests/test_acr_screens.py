@@ -1,4 +1,4 @@
-"""What a subject and the operator see, in a real headless browser (issue 22).
+"""What a subject and the operator see, in a real headless browser.
 
 The countdown bar moves; no vote button looks chosen before the subject
 chooses, even with the mouse left over one; unknown and finished links get a

@@ -1,4 +1,4 @@
-"""Calibration (issue 6): API, command line, bad input, lattice algebra."""
+"""Calibration: API, command line, bad input, lattice algebra."""
 import json
 import math
 

@@ -1,4 +1,4 @@
-"""DAPBe after automatic calibration vs DAPBe with the true geometry (issue 6)."""
+"""DAPBe after automatic calibration vs DAPBe with the true geometry: at most 0.3 dB apart."""
 import pytest
 
 import holo2d

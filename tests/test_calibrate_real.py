@@ -1,4 +1,4 @@
-"""Calibration on the real holoscopic images of ../shared/data/real (issue 6).
+"""Calibration on the real holoscopic images of ../shared/data/real (their source.json).
 
 One test per folder: the detected pitch (x and y) must agree with the value
 in its ``source.json`` within ``pitch_tolerance_px`` (how well that value is
@@ -63,7 +63,7 @@ def test_white_image_gives_the_recorded_pitch(name):
 @pytest.mark.parametrize("name", [n for n in FOLDERS if n == "georgiev_253a"]
                          or [pytest.param("georgiev_253a", marks=MISSING)])
 def test_a_given_pitch_gives_the_grid_of_full_detection(name):
-    """Issue 16: ``--pitch 74.679 --inverted`` is a prior, not the whole camera (the offset
+    """``--pitch 74.679 --inverted`` is a prior, not the whole camera (the offset
     was reset to pitch / 2, 3.45 px off, and the rotation to 0)."""
     src = _source(name)
     img = read_image(REAL_DATA / name / src["file"])

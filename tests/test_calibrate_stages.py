@@ -1,4 +1,4 @@
-"""Calibration (issue 16): each stage on its own, circular micro-images, the aperture model,
+"""Calibration: each stage on its own, circular micro-images, the aperture model,
 a given pitch as a prior, and the confidence against rival lattices."""
 import math
 
@@ -31,7 +31,7 @@ def test_coarser_lattices_of_a_hexagonal_second_shell():
     assert np.allclose(_camera_params(S2, "square"), (20 * math.sqrt(2), 20 * math.sqrt(2), 0.0), atol=1e-9)
 
 
-def test_related_lattices_have_the_issue_scale_factors():
+def test_related_lattices_have_the_hexagonal_scale_factors():
     A = _lattice(32.0, 16 * math.sqrt(3), 0.0, "hex")
     got = sorted(round(_camera_params(R, "hex")[0] / 32.0, 4) for _, _, R in _related(A, "hex"))
     r3 = math.sqrt(3)

@@ -1,4 +1,4 @@
-"""Calibration on synthetic raws (issue 6): a sweep over the camera geometry.
+"""Calibration on synthetic raws: a sweep over the camera geometry.
 
 Ten raws of :mod:`holo2d.synth` (``tests/_calibrate_cases.py``): pitch 12-80 px
 (fractional), rotation -3..3 degrees, random offsets, square and hexagonal

@@ -1,4 +1,4 @@
-"""The compiled core of the patch-size stage (holo2d.patches._similarity, _disparity; issue 17).
+"""The compiled core of the patch-size stage (holo2d.patches._similarity, _disparity).
 
 The Cython kernels against independent references: the plain-NumPy
 similarity map (tests/_reference.py) on the grids and chunkings the OpenMP
@@ -160,7 +160,7 @@ def test_disparity_kernels_against_loops(dtype, shape):
             np.testing.assert_array_equal(theta[n], ref)        # same sums, same order: exact
 
 
-# ------------------------------------------------------------------ issue 17
+# ------------------------------------------------------------------ the default path's imports
 def test_patch_stage_imports_no_numba():
     code = ("import sys, numpy as np, holo2d.patches.similarity, holo2d.patches.disparity\n"
             "from holo2d.camera import Camera, light_field\n"

@@ -1,4 +1,4 @@
-"""DAPBe on the real Plenoptic 2.0 capture georgiev_253a (issue 5's real-image check)."""
+"""DAPBe on the real Plenoptic 2.0 capture georgiev_253a (its source.json)."""
 import json
 
 import numpy as np

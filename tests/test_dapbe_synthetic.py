@@ -1,4 +1,4 @@
-"""DAPBe against synthetic ground truth (issue 5 targets; SPEC §3-§4).
+"""DAPBe against synthetic ground truth (SPEC §3-§4).
 
 Scenes at pitch 36 (M / pitch <= 0.37), 32 x 24 micro-images, upright and inverted:
 

@@ -1,4 +1,4 @@
-"""DMe and DBe (thesis §3.3, issue 7): the pieces on hand-made data, then synthetic ground truth.
+"""DMe and DBe (thesis §3.3): the pieces on hand-made data, then synthetic ground truth.
 
 Targets on ``three_planes`` (pitch 36, 16 x 12 micro-images, M = 6.1, 9.4, 13.0):
 

@@ -1,4 +1,4 @@
-"""Issue 17, outside the kernels: the faster reading, conversion, exposure, optics test and
+"""Outside the kernels: the faster reading, conversion, exposure, optics test and
 writing give the results of the straightforward computations they replace."""
 import imagecodecs
 import numpy as np

@@ -1,4 +1,4 @@
-"""The first-run notice of the compiled kernels (issue 18 item 4)."""
+"""The first-run notice of the compiled kernels."""
 import logging
 
 import numba

@@ -1,4 +1,4 @@
-"""hiq, the no-reference extraction-quality index, and the self-detected seam index (issue 19)."""
+"""hiq, the no-reference extraction-quality index, and the self-detected seam index."""
 import importlib.util
 import json
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""hiq on the real Plenoptic 2.0 capture georgiev_253a (issue 19's real-image check).
+"""hiq on the real Plenoptic 2.0 capture georgiev_253a.
 
 DAPBe is plainly the best to the eye (both depths sharp); NIQE and BRISQUE
 rate the visibly blurred SSPBe at M=14 above it.  hiq must rate DAPBe, and the

@@ -1,4 +1,4 @@
-"""NIQE, BRISQUE and AQI against every row of issue 8's reference table."""
+"""NIQE, BRISQUE and AQI against every row of the reference table (docs/metrics.md)."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,4 @@
-"""NIQE trained on pristine images, NIQE/BRISQUE retrained on synthetic extractions (issue 19)."""
+"""NIQE trained on pristine images, NIQE/BRISQUE retrained on synthetic extractions."""
 import json
 from pathlib import Path
 

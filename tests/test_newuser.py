@@ -1,4 +1,4 @@
-"""What a new user hits (issue 18): exposure, output size, early checks, overwriting, flip,
+"""What a new user hits: exposure, output size, early checks, overwriting, flip,
 messages, the patch-map picture and the comfortable anaglyph."""
 import logging
 import time

@@ -1,4 +1,4 @@
-"""Plenoptic 1.0 raws (issue 18, item 1): detection, refocusing, the command line, lfm_guv."""
+"""Plenoptic 1.0 raws: detection, refocusing, the command line, lfm_guv."""
 import json
 import logging
 

@@ -1,4 +1,4 @@
-"""RPBe, the default all-in-focus method (issue 15), against synthetic ground truth."""
+"""RPBe, the default all-in-focus method, against synthetic ground truth."""
 import functools
 
 import numpy as np

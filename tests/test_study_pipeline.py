@@ -1,6 +1,6 @@
 """The study pipeline (holo2d.study.pipeline): methods over a dataset, scores, report, cache.
 
-The main fixture is the issue's synthetic study: 6 small scenes (10 x 8
+The main fixture is a small synthetic study: 6 small scenes (10 x 8
 micro-images, pitch 36), outputs at 192 lines (two NIQE blocks), at most 2
 focus planes per scene, 2 worker processes.
 """

@@ -1,4 +1,4 @@
-"""The study report's layout (issue 22): plots, names, small-n correlations, contents, files."""
+"""The study report's layout: plots, names, small-n correlations, contents, files."""
 import json
 
 import numpy as np

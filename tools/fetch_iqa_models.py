@@ -111,7 +111,7 @@ def derive(folder: Path) -> dict:
 
 
 def check_models(files: dict) -> list:
-    """Sanity checks of the numbers themselves (the issue's description of the models)."""
+    """Sanity checks of the numbers themselves (the published description of the models)."""
     import numpy as np
     problems = []
     with np.load(io.BytesIO(files["niqe_pris_params.npz"])) as d:

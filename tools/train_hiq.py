@@ -1,4 +1,4 @@
-"""Rebuild the trained metric models of holo2d.metrics (issue 19) from synthetic scenes.
+"""Rebuild the trained metric models of holo2d.metrics from synthetic scenes.
 
 Three models are fitted on the same synthetic training set and shipped in
 ``src/holo2d/metrics/data/``:

@@ -9,7 +9,7 @@ install compiles them (tens of seconds, more on a busy machine) and every
 later run loads them in milliseconds.  :func:`first_run` wraps the first
 computation of a process: when a kernel it names has no cache entry yet, one
 line says what is happening and that it happens once, and a ticking progress
-line shows the time taken (issue 18 item 4).
+line shows the time taken.
 """
 from __future__ import annotations
 

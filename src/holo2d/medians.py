@@ -1,4 +1,4 @@
-"""The median of float arrays, ignoring NaN, to the bit of ``np.nanmedian`` (issue 17).
+"""The median of float arrays, ignoring NaN, to the bit of ``np.nanmedian``.
 
 ``np.median`` and ``np.nanmedian`` import ``numpy.ma`` on first use: 30 ms of
 a small extraction's start-up, for the few medians RPBe takes over its

@@ -1,4 +1,4 @@
-"""PNG reading and writing for gray and RGB 8/16-bit images, on both cores (issue 17).
+"""PNG reading and writing for gray and RGB 8/16-bit images, on both cores.
 
 A big raw's whole command spent 1.75 s in libpng's decoding and 1.5 s in its
 encoding (6000 x 3996 RGB, 16 bits), all on one core.  Here the DEFLATE

@@ -1,4 +1,4 @@
-"""How many threads the compiled core uses (issue 17: both cores in every stage).
+"""How many threads the compiled core uses (both cores in every stage).
 
 The compiled kernels (Cython with OpenMP, ``holo2d._*`` modules) take their
 thread count from :func:`num_threads`: the machine's usable cores by default,

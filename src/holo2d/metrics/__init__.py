@@ -14,8 +14,8 @@ shows, no camera needed) and :func:`hiq` (holo2d's no-reference quality
 index of extractions, an SSIM estimate trained on synthetic scenes, higher is
 better).  :func:`train_niqe` fits NIQE's pristine model on other images;
 ``niqe(image, model="synthetic")`` and ``brisque(image, model="synthetic")``
-use the models retrained on holo2d's synthetic scenes (issue 19).  :func:`normalise_minmax` maps a set of scores to
-[0, 1], as the thesis does before comparing metrics (§5.2).
+use the models retrained on holo2d's synthetic scenes.
+:func:`normalise_minmax` maps a set of scores to [0, 1], as the thesis does before comparing metrics (§5.2).
 
 Every function takes a gray ``(M, N)`` or RGB ``(M, N, 3)`` image, ``uint8``
 or float in [0, 1] (SPEC §1), and raises :class:`holo2d.errors.InputError`

@@ -1,4 +1,4 @@
-"""``hiq``: a no-reference quality index made for 2D extractions (thesis §7.2.2, issue 19).
+"""``hiq``: a no-reference quality index made for 2D extractions (thesis §7.2.2).
 
 The thesis found that NIQE, BRISQUE and AQI cannot reliably rate 2D
 extractions, and proposed (§7.2.2) a metric that is sensitive to the
