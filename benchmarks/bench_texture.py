@@ -56,5 +56,5 @@ if __name__ == "__main__":
         print(f"{r['case']:12s} first {r['first_s']:7.3f} s  best {r['best_s']:7.3f} s  "
               f"peak RSS {r['peak_gib']:.2f} GiB (raw float32 itself {r['raw_gib']:.2f} GiB)")
     if "sspbe_numpy" in res:
-        print(f"sspbe numba kernel vs straightforward NumPy: "
+        print(f"sspbe compiled kernel vs straightforward NumPy: "
               f"{res['sspbe_numpy']['best_s'] / res['sspbe']['best_s']:.1f}x faster")
