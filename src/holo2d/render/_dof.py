@@ -122,3 +122,34 @@ def composite_layer(out, acc, blurred, y0, x0, nc, eps):
             for c in range(nc):
                 out[y0 + y, x0 + x, c] += t * blurred[y, x, c] / own
             acc[y0 + y, x0 + x] += t
+
+
+@numba.njit(parallel=True, cache=True)
+def nearest_centre(centres, xs, ys, origin, ainv, reach, out):
+    """``out[i, j]`` = the flat index of the centre nearest to ``(xs[j], ys[i])``.
+
+    The lattice index is estimated from the grid's affine model
+    (``origin``, ``ainv``) and the ``(2 reach + 1)^2`` micro-images around it
+    are compared by exact squared distance; of equally near ones the first
+    in row-major order is kept.
+    """
+    n_l, n_k = centres.shape[0], centres.shape[1]
+    for i in numba.prange(ys.shape[0]):
+        y = ys[i]
+        for j in range(xs.shape[0]):
+            x = xs[j]
+            dx = x - origin[0]
+            dy = y - origin[1]
+            k0 = int(np.floor(ainv[0, 0] * dx + ainv[0, 1] * dy + 0.5))
+            l0 = int(np.floor(ainv[1, 0] * dx + ainv[1, 1] * dy + 0.5))
+            best = np.inf
+            idx = 0
+            for ll in range(max(0, l0 - reach), min(n_l, l0 + reach + 1)):
+                for kk in range(max(0, k0 - reach), min(n_k, k0 + reach + 1)):
+                    ex = centres[ll, kk, 0] - x
+                    ey = centres[ll, kk, 1] - y
+                    d = ex * ex + ey * ey
+                    if d < best:
+                        best = d
+                        idx = ll * n_k + kk
+            out[i, j] = idx

@@ -35,6 +35,7 @@ import numpy as np
 from holo2d.errors import InputError
 
 __all__ = ["depth_of_field", "render_dof", "disc_blur", "disc_rows", "pixel_patch_sizes", "dof_layers",
+           "layer_windows",
            "TOLERANCE", "MAX_LAYERS"]
 
 #: largest spread (output samples) of the disc's diameter inside one depth layer
@@ -122,11 +123,11 @@ def _blur_planes(planes: np.ndarray, diameter: float) -> np.ndarray:
     ``D'^2 / 16 + f^2 / 4 = D^2 / 16``), and scaled back bilinearly: the blur
     is smooth at that scale, so little is lost, and the runs stay short.
     """
-    if diameter < _SUBSAMPLE_AT:
+    f = _subsample_factor(diameter)
+    if f == 1:
         return disc_blur(planes, diameter)
     from holo2d.render._dof import upsample
 
-    f = int(diameter // _SUBSAMPLE_AT) + 1
     h, w, p = planes.shape
     hp, wp = -(-h // f) * f, -(-w // f) * f
     padded = np.pad(planes, ((0, hp - h), (0, wp - w), (0, 0)), mode="edge")
@@ -134,6 +135,69 @@ def _blur_planes(planes: np.ndarray, diameter: float) -> np.ndarray:
     small = disc_blur(small, math.sqrt(max(diameter * diameter - 4.0 * f * f, 1.0)) / f)
     out = np.empty((h, w, p), np.float32)
     upsample(small, f, out)
+    return out
+
+
+def _subsample_factor(diameter: float) -> int:
+    """The box factor :func:`_blur_planes` blurs a disc of ``diameter`` samples at (1: none)."""
+    return 1 if diameter < _SUBSAMPLE_AT else int(diameter // _SUBSAMPLE_AT) + 1
+
+
+def layer_windows(own: np.ndarray, diameter: float, f: int = 1, band: int | None = None):
+    """The windows one depth layer is blurred in: every pixel its disc reaches, and no other.
+
+    The image is cut into bands of rows; in each band, the columns within the
+    disc's reach (``D / 2 + 2 f + 2`` samples) of the layer's pixels form
+    runs, and each run is a window's *core*: the pixels the layer is
+    composited on.  The window is the core grown by the margin the blur of
+    its pixels reads (``D / 2 + 3 f + 2``), on a grid of ``f`` samples from
+    the image's origin (the subsampled blur's boxes fall on the same pixels
+    whatever the window), clipped to the image.  Cores do not overlap, and a
+    core pixel's blur reads only the window, never its edge, unless that edge
+    is the image's: each pixel's value depends on the layer and the disc, not
+    on the windows (:func:`depth_of_field` of a sparse layer blurs a fraction
+    of the image).
+
+    Returns
+    -------
+    list of ``((y0, y1, x0, x1), (cy0, cy1, cx0, cx1))``
+    """
+    h, w = own.shape
+    reach = int(math.ceil(diameter / 2)) + 2 * f + 2
+    margin = int(math.ceil(diameter / 2)) + 3 * f + 2
+    if band is None:
+        band = max(64, 4 * margin)
+    rows = np.flatnonzero(own.any(1))
+    if rows.size == 0:
+        return []
+
+    def grid_lo(v):
+        return max(0, (v // f) * f)
+
+    def grid_hi(v, n):
+        return min(n, -(-v // f) * f)
+
+    out = []
+    for b0 in range(max(0, int(rows[0]) - reach) // band * band, min(h, int(rows[-1]) + 1 + reach),
+                    band):
+        b1 = min(h, b0 + band)
+        cols = own[max(0, b0 - reach):min(h, b1 + reach)].any(0)
+        if not cols.any():
+            continue
+        # the columns within reach of the layer: a dilation by ``reach`` (a running count)
+        c = np.concatenate([[0], np.cumsum(cols)])
+        lo_i = np.clip(np.arange(w) - reach, 0, w)
+        hi_i = np.clip(np.arange(w) + reach + 1, 0, w)
+        near = (c[hi_i] - c[lo_i]) > 0
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], near.view(np.int8), [0]])))
+        starts, stops = edges[::2], edges[1::2]
+        # runs closer than two margins share one window (their margins would overlap)
+        keep = np.concatenate([[True], starts[1:] - stops[:-1] > 2 * margin])
+        group = np.cumsum(keep) - 1
+        for g in range(group[-1] + 1):
+            cx0, cx1 = int(starts[group == g][0]), int(stops[group == g][-1])
+            out.append(((grid_lo(b0 - margin), grid_hi(b1 + margin, h),
+                         grid_lo(cx0 - margin), grid_hi(cx1 + margin, w)), (b0, b1, cx0, cx1)))
     return out
 
 
@@ -229,16 +293,15 @@ def depth_of_field(image: np.ndarray, patch_map: np.ndarray, focus: float, apert
     labels = np.ascontiguousarray(labels, np.int64)
     for j, d in enumerate(diameters):
         own = labels == j
-        ys, xs = np.flatnonzero(own.any(1)), np.flatnonzero(own.any(0))
-        if ys.size == 0:
+        if not own.any():
             continue
-        # the layer reaches R beyond its pixels, and its coverage blur reads R beyond that
-        pad = 2 * int(math.ceil(d / 2)) + 2
-        y0, y1 = max(0, ys[0] - pad), min(h, ys[-1] + 1 + pad)
-        x0, x1 = max(0, xs[0] - pad), min(w, xs[-1] + 1 + pad)
-        planes = np.empty((y1 - y0, x1 - x0, nc + 2), np.float32)
-        layer_planes(src, labels, j, y0, x0, planes)
-        composite_layer(out, acc, _blur_planes(planes, float(d)), y0, x0, nc, 1e-4)
+        f = _subsample_factor(float(d))
+        for (y0, y1, x0, x1), (cy0, cy1, cx0, cx1) in layer_windows(own, float(d), f):
+            planes = np.empty((y1 - y0, x1 - x0, nc + 2), np.float32)
+            layer_planes(src, labels, j, y0, x0, planes)
+            blurred = _blur_planes(planes, float(d))
+            core = blurred[cy0 - y0:cy1 - y0, cx0 - x0:cx1 - x0]
+            composite_layer(out, acc, core, cy0, cx0, nc, 1e-4)
     res = (out / np.maximum(acc, 1e-12)[..., None]).astype(np.float32)
     np.clip(res, 0.0, 1.0, out=res)
     return res[..., 0] if flat else res
@@ -272,19 +335,19 @@ def pixel_patch_sizes(lf, patch_map: np.ndarray, shape, pov=(0.0, 0.0), *, refin
     -------
     (h', w') float64 array
     """
-    from scipy.spatial import cKDTree
-
-    from holo2d.render.projection import output_grid
+    from holo2d.render._dof import nearest_centre
+    from holo2d.render.projection import _grid_affine, output_grid
 
     pm = np.asarray(patch_map, np.float64)
     if pm.shape != lf.grid_shape:
         raise InputError(f"patch map of shape {pm.shape} does not match the "
                          f"{lf.grid_shape} micro-images")
     xs, ys = output_grid(lf, shape)
-    gx, gy = np.meshgrid(xs, ys)
-    tree = cKDTree(lf.centres.reshape(-1, 2))
-    _, idx = tree.query(np.stack([gx.ravel(), gy.ravel()], -1), workers=-1)
-    idx = idx.reshape(gx.shape)
+    origin, _, ainv = _grid_affine(lf)
+    idx = np.empty((len(ys), len(xs)), np.int64)
+    # the hex rows' shift and the rotation leave the affine estimate within two micro-images
+    nearest_centre(np.ascontiguousarray(lf.centres, np.float64), xs, ys, origin,
+                   np.ascontiguousarray(ainv), 2, idx)
     out = pm.reshape(-1)[idx]
     if not refine:
         return out
@@ -295,14 +358,31 @@ def pixel_patch_sizes(lf, patch_map: np.ndarray, shape, pov=(0.0, 0.0), *, refin
     if not on_edge.any():
         return out
     sp = SPREAD if spread is None else float(spread)
-    _, var_lo = project_blend(lf, lo, pov=pov, out_height=shape[0], aperture=sp,
-                              return_variance=True)
-    _, var_hi = project_blend(lf, hi, pov=pov, out_height=shape[0], aperture=sp,
-                              return_variance=True)
     edge_pix = on_edge.reshape(-1)[idx]
-    take_hi = var_hi <= var_lo
-    chosen = np.where(take_hi, hi.reshape(-1)[idx], lo.reshape(-1)[idx])
-    return np.where(edge_pix, chosen, out)
+    # the variances are needed on the rows that hold edge pixels only: bands of those rows
+    # (project_blend's rows give the same numbers as the whole render's)
+    chosen = out.copy()
+    for r0, r1 in _row_runs(edge_pix.any(1), gap=16):
+        _, var_lo = project_blend(lf, lo, pov=pov, out_height=shape[0], aperture=sp,
+                                  return_variance=True, rows=(r0, r1))
+        _, var_hi = project_blend(lf, hi, pov=pov, out_height=shape[0], aperture=sp,
+                                  return_variance=True, rows=(r0, r1))
+        band = idx[r0:r1]
+        pick = np.where(var_hi <= var_lo, hi.reshape(-1)[band], lo.reshape(-1)[band])
+        chosen[r0:r1] = np.where(edge_pix[r0:r1], pick, out[r0:r1])
+    return chosen
+
+
+def _row_runs(rows: np.ndarray, gap: int = 0):
+    """``(r0, r1)`` runs of True in ``rows``, runs fewer than ``gap`` apart joined."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], rows.view(np.int8), [0]])))
+    runs = []
+    for a, b in zip(edges[::2], edges[1::2]):
+        if runs and a - runs[-1][1] < gap:
+            runs[-1] = (runs[-1][0], int(b))
+        else:
+            runs.append((int(a), int(b)))
+    return runs
 
 
 def render_dof(lf, image: np.ndarray, patch_map: np.ndarray, focus: float | None,
