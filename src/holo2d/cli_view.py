@@ -63,9 +63,7 @@ def view_command(raw, camera, port, no_open, height):
     """
     import socket
 
-    import uvicorn
-
-    from holo2d.view.app import create_app
+    from holo2d.view.app import Loader
     from holo2d.view.state import Viewer
 
     t0 = time.monotonic()
@@ -77,16 +75,31 @@ def view_command(raw, camera, port, no_open, height):
 
     def make():
         from holo2d.progress import progress
-        bar = progress(total=1, desc="calibrating and analysing", unit="raw")
+        stages = len(Viewer.STAGES) - (1 if camera else 0)
+        bar = progress(total=stages, desc="analysing", unit="step")
+        seen = []
+
+        def step(name):
+            if seen:
+                bar.update(1)
+            seen.append(name)
+            if hasattr(bar, "set_description_str"):
+                bar.set_description_str(name)
         try:
-            v = Viewer(raw, camera, height)
+            v = Viewer(raw, camera, height, step=step)
             bar.update(1)
         finally:
             bar.close()
         log.info("analysed in %.2f s", time.monotonic() - t0)
         return v
 
-    app = create_app(make)
+    # the raw is read and analysed while the web framework loads
+    loader = Loader(make).start()
+    import uvicorn
+
+    from holo2d.view.app import create_app
+
+    app = create_app(loader)
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
@@ -101,4 +114,16 @@ def view_command(raw, camera, port, no_open, height):
         webbrowser.open(url)
     config = uvicorn.Config(app, log_level="warning", access_log=False, server_header=False,
                             timeout_graceful_shutdown=2)
-    uvicorn.Server(config).run(sockets=[sock])
+    server = uvicorn.Server(config)
+
+    def stop_on_failure():
+        # a raw that cannot be analysed ends the command with its one line, as extract does
+        loader.done.wait()
+        if loader.error:
+            server.should_exit = True
+
+    import threading
+    threading.Thread(target=stop_on_failure, name="holo2d-view-watch", daemon=True).start()
+    server.run(sockets=[sock])
+    if loader.error:
+        raise InputError(loader.error)

@@ -1,12 +1,28 @@
 """The viewer's state: one raw, calibrated and analysed once, rendered on demand.
 
 Every view is the numbers ``holo2d extract`` writes for the same options
-(:meth:`Viewer.command` gives that command line): the method's native render
-at the view's height, depth of field on it (:func:`holo2d.render.dof.render_dof`'s
-steps), the output conditioning (SPEC §6) and the exposure gain, in that order.
-What a control change needs again is cached: per PoV the all-in-focus render
-and its pixel patch-size map, so that a focus or aperture change only re-runs
-the depth-of-field compositing.
+(:meth:`Viewer.command` gives that command line, ``--height`` included): the
+method's native render at the view's height, depth of field on it
+(:func:`holo2d.render.dof.render_dof`'s steps), the output conditioning
+(SPEC §6) and the exposure gain, in that order.
+
+The page asks for each view at the height it shows it at (the screen's
+pixels, at most the X plane's), so a view costs what the screen needs.  What
+a change needs again is cached:
+
+- per method and PoV, the estimated patch-size map (thesis §4.2.2, RPBe's
+  R1-R3): it does not depend on the output's size, so a view at another
+  height, or the depth of field on it, only re-renders the projection;
+- per method, PoV and height, the render and its pixel patch-size map, so
+  that a focus or aperture change only re-runs the depth-of-field
+  compositing.
+
+The raw's optics (:func:`holo2d.render.plenoptic1.detect_optics`, the
+detection ``holo2d extract`` makes) decide what *refocus* is: on a
+plenoptic 1.0 raw the shift-and-add of the sub-aperture views (method
+``refocus``); on a focused-plenoptic (2.0) raw the single-focus rendering of
+Georgiev and Lumsdaine at the chosen focal plane, SSPBe at patch size ``M``
+(thesis §3.2.4), which is what focusing a plenoptic 2.0 image means.
 """
 from __future__ import annotations
 
@@ -25,16 +41,32 @@ __all__ = ["Viewer", "ViewParams", "METHODS", "DISPLAY_HEIGHT"]
 
 log = logging.getLogger("holo2d")
 
-#: the viewer's method choice -> the registered method
+#: the viewer's method choices (``refocus`` depends on the optics: :meth:`Viewer.method_of`)
 METHODS = {"default": "rpbe", "dapbe": "dapbe", "sspbe": "sspbe", "refocus": "refocus"}
-#: views are rendered at most this tall (the screen's size; zoom shows it larger)
+#: views are rendered this tall when the page names no height
 DISPLAY_HEIGHT = 720
-_CACHE = 24
+#: the smallest view height the page may ask for
+MIN_HEIGHT = 16
+_RENDERS = 24
+_MAPS = 8
+_ESTIMATES = 64
+
+
+def _lru(cache: OrderedDict, key, make, size: int):
+    hit = cache.get(key)
+    if hit is None:
+        hit = make()
+        cache[key] = hit
+        while len(cache) > size:
+            cache.popitem(last=False)
+    else:
+        cache.move_to_end(key)
+    return hit
 
 
 @dataclass(frozen=True)
 class ViewParams:
-    """What the page asks for."""
+    """What the page asks for (``height`` None: the viewer's default height)."""
 
     method: str = "default"
     focus: float | None = None
@@ -43,7 +75,7 @@ class ViewParams:
     aperture: float = 0.0
     stereo: str = "none"          # none | anaglyph | side-by-side
     baseline: float = 4.0
-    preview: bool = False         # depth of field at half resolution: the quick first answer
+    height: int | None = None
 
     def checked(self, viewer: "Viewer") -> "ViewParams":
         if self.method not in METHODS:
@@ -56,10 +88,19 @@ class ViewParams:
                 raise InputError(f"{name} must be within +-{lim:g} samples, got {v}")
         if not np.isfinite(self.aperture) or self.aperture < 0:
             raise InputError(f"aperture must be >= 0, got {self.aperture}")
+        if self.focus is not None and not np.isfinite(self.focus):
+            raise InputError(f"focus must be a finite patch size, got {self.focus}")
+        if self.height is None:
+            height = viewer.height
+        else:
+            height = int(self.height)
+            if not MIN_HEIGHT <= height <= viewer.native[0]:
+                raise InputError(f"height must be between {MIN_HEIGHT} and the X plane's "
+                                 f"{viewer.native[0]} rows, got {self.height}")
         # the numbers the command line carries (printed with %g): the same pixels
         g = lambda v: None if v is None else float(f"{float(v):g}")  # noqa: E731
         return ViewParams(self.method, g(self.focus), g(self.pov_x), g(self.pov_y),
-                          g(self.aperture), self.stereo, g(self.baseline), bool(self.preview))
+                          g(self.aperture), self.stereo, g(self.baseline), height)
 
 
 class Viewer:
@@ -72,31 +113,53 @@ class Viewer:
     camera : path, optional
         Camera TOML; without it the grid is detected (:func:`holo2d.api.detect_camera`).
     height : int, optional
-        The views' height (default the X plane's, at most :data:`DISPLAY_HEIGHT`).
+        The default views' height (the X plane's, at most :data:`DISPLAY_HEIGHT`).
+    step : callable, optional
+        Called with the name of each stage as it starts (the progress bar).
     """
 
-    def __init__(self, raw, camera=None, height: int | None = None):
+    #: the stages :meth:`__init__` reports to ``step`` (the grid's only without a camera)
+    STAGES = ("reading the raw", "detecting the micro-lens grid", "building the 4D view",
+              "estimating the patch sizes")
+
+    def __init__(self, raw, camera=None, height: int | None = None, step=None):
         from holo2d import api
         from holo2d.camera import Camera
         from holo2d.preprocess import exposure_gain, white_point
+        from holo2d.render.plenoptic1 import detect_optics
+        from holo2d.render.projection import output_shape
 
+        step = step or (lambda name: None)
         self.raw = Path(raw)
         self.camera_path = None if camera is None else Path(camera)
+        step(self.STAGES[0])
         image = api.read(self.raw)
-        cam = Camera.load(self.camera_path) if self.camera_path else api.detect_camera(image)
+        if self.camera_path:
+            cam = Camera.load(self.camera_path)
+        else:
+            step(self.STAGES[1])
+            cam = api.detect_camera(image)
         self.gain = exposure_gain(image, white=white_point(image))
+        step(self.STAGES[2])
         self.lf = api.prepare(image, cam, owned=True)
-        self.raw_preview = _preview(image, cam)
         del image
-        from holo2d.render.projection import output_shape
-        native = output_shape(self.lf)[0]
-        self.height = int(height) if height else min(native, DISPLAY_HEIGHT)
+        self.optics = detect_optics(self.lf)[0]
+        self.native = output_shape(self.lf)
+        self.height = min(int(height), self.native[0]) if height else min(self.native[0],
+                                                                         DISPLAY_HEIGHT)
         self.lock = threading.Lock()
         self._renders: OrderedDict = OrderedDict()
         self._maps: OrderedDict = OrderedDict()
-        pm = self._render("rpbe", (0.0, 0.0), None)[1]
-        self.m_range = (float(np.nanmin(pm)), float(np.nanmax(pm)))
-        self.default_focus = float(np.nanmedian(pm))
+        self._estimates: OrderedDict = OrderedDict()
+        self._preview = None
+        if self.optics == "p2":
+            step(self.STAGES[3])
+            pm = self.patch_map("rpbe", (0.0, 0.0))
+            self.m_range = (float(np.nanmin(pm)), float(np.nanmax(pm)))
+            self.default_focus = float(f"{float(np.nanmedian(pm)):g}")
+        else:   # a plenoptic 1.0 raw has no patch sizes: refocus finds its own plane
+            self.m_range = (1.0, float(min(self.lf.samples)))
+            self.default_focus = float(f"{sum(self.m_range) / 2:g}")
 
     # ------------------------------------------------------------ info
     @property
@@ -106,66 +169,75 @@ class Viewer:
 
     def info(self) -> dict:
         cam = self.lf.camera
-        return {"raw": self.raw.name, "height": self.height, "m_range": self.m_range,
-                "focus": self.default_focus, "pov_limit": self.pov_limit,
+        return {"raw": self.raw.name, "height": self.height, "native": list(self.native),
+                "m_range": self.m_range, "focus": self.default_focus,
+                "pov_limit": self.pov_limit, "optics": self.optics,
+                "default_method": "default" if self.optics == "p2" else "refocus",
+                "refocus": "sspbe" if self.optics == "p2" else "refocus",
                 "pitch": [cam.pitch_x, cam.pitch_y], "grid": cam.grid,
                 "micro_images": list(self.lf.grid_shape[::-1]), "methods": list(METHODS)}
 
+    def method_of(self, p: ViewParams) -> str:
+        """The registered method a view runs: *refocus* is SSPBe on a plenoptic 2.0 raw."""
+        method = METHODS[p.method]
+        if method == "refocus" and self.optics == "p2":
+            return "sspbe"
+        return method
+
     # ------------------------------------------------------------ rendering
-    def _render(self, method: str, pov, patch):
-        """The method's native render at the view height and its per-micro-image map (cached)."""
+    def patch_map(self, method: str, pov) -> np.ndarray:
+        """The method's patch-size map at ``pov``, one per micro-image (estimated once)."""
         from holo2d import api
 
-        key = (method, pov, patch)
-        hit = self._renders.get(key)
-        if hit is not None:
-            self._renders.move_to_end(key)
-            return hit
-        m = api.get_method(method)
-        params = api.check_options(method, patch)
-        if m.has_patch_map:
-            res = m.func(self.lf, pov=pov, out_height=self.height, return_intermediates=True,
-                         **params)
-            out = (res.image, res.patch_map)
-        else:
-            out = (m.func(self.lf, pov=pov, out_height=self.height, **params), None)
-        self._renders[key] = out
-        while len(self._renders) > _CACHE:
-            self._renders.popitem(last=False)
-        return out
+        def estimate():
+            # the estimate does not depend on the output's size: a small render gives it
+            res = api.get_method(method).func(self.lf, pov=pov, out_height=MIN_HEIGHT,
+                                              return_intermediates=True)
+            return res.patch_map
 
-    def pixel_map(self, method: str, pov) -> np.ndarray:
-        """The pixel patch-size map of a method's render at ``pov`` (cached)."""
+        return _lru(self._estimates, (method, pov), estimate, _ESTIMATES)
+
+    def _render(self, method: str, pov, patch, height: int) -> np.ndarray:
+        """The method's native render at ``height`` (cached): what ``extract`` renders."""
+        from holo2d import api
+
+        def make():
+            m = api.get_method(method)
+            params = api.check_options(method, patch)
+            if m.has_patch_map:
+                params["patch_map"] = self.patch_map(method, pov)
+            return m.func(self.lf, pov=pov, out_height=height, **params)
+
+        return _lru(self._renders, (method, pov, patch, height), make, _RENDERS)
+
+    def pixel_map(self, method: str, pov, height: int) -> np.ndarray:
+        """The pixel patch-size map of a method's render at ``pov`` and ``height`` (cached)."""
         from holo2d.render.dof import pixel_patch_sizes
-
-        key = (method, pov)
-        hit = self._maps.get(key)
-        if hit is None:
-            image, pm = self._render(method, pov, None)
-            hit = pm if pm.shape == image.shape[:2] else pixel_patch_sizes(
-                self.lf, pm, image.shape[:2], pov)
-            self._maps[key] = hit
-            while len(self._maps) > _CACHE:
-                self._maps.popitem(last=False)
-        return hit
-
-    def _one(self, p: ViewParams, pov) -> np.ndarray:
-        from holo2d.output import condition
-        from holo2d.render.dof import depth_of_field
         from holo2d.render.projection import output_shape
 
-        method = METHODS[p.method]
+        def make():
+            shape = output_shape(self.lf, height)
+            return pixel_patch_sizes(self.lf, self.patch_map(method, pov), shape, pov)
+
+        return _lru(self._maps, (method, pov, height), make, _MAPS)
+
+    def _one(self, p: ViewParams, pov) -> np.ndarray:
+        from holo2d import api
+        from holo2d.output import condition
+        from holo2d.render.dof import depth_of_field
+
+        method = self.method_of(p)
+        if self.optics == "p1" and method in ("rpbe", "dapbe") and min(self.lf.samples) < 8:
+            raise InputError(f"a plenoptic 1.0 raw of {min(self.lf.samples)} samples per "
+                             "micro-image has no patch sizes to estimate; choose refocus")
         patch = self.focus_of(p) if method == "sspbe" else None
-        image, pm = self._render(method, pov, patch)
-        if p.aperture > 0 and pm is not None:
-            pix = self.pixel_map(method, pov)
-            scale = image.shape[0] / output_shape(self.lf)[0]
-            if p.preview and min(image.shape[:2]) >= 64:
-                image = _half_dof(image, pix, self.focus_of(p), p.aperture, scale)
-            else:
-                image = depth_of_field(image, pix, self.focus_of(p), p.aperture, scale=scale)
+        image = self._render(method, pov, patch, p.height)
+        if p.aperture > 0 and api.get_method(method).has_patch_map:
+            pix = self.pixel_map(method, pov, p.height)
+            scale = image.shape[0] / self.native[0]
+            image = depth_of_field(image, pix, self.focus_of(p), p.aperture, scale=scale)
         x0, y0, x1, y1 = self.lf.extent
-        image = condition(image, self.height, (x1 - x0) / (y1 - y0), "crop")
+        image = condition(image, p.height, (x1 - x0) / (y1 - y0), "crop")
         if self.gain != 1.0:
             image = np.clip(image * np.float32(self.gain), 0.0, 1.0)
         return image
@@ -190,8 +262,12 @@ class Viewer:
     def depth_at(self, p: ViewParams, x: float, y: float) -> float:
         """The patch size at view position ``(x, y)`` (fractions of the width and height)."""
         p = p.checked(self)
+        if self.optics == "p1":
+            return self.default_focus
+        method = self.method_of(p)
+        method = method if method in ("rpbe", "dapbe") else "rpbe"
         with self.lock:
-            pix = self.pixel_map("rpbe", (p.pov_x, p.pov_y))
+            pix = self.pixel_map(method, (p.pov_x, p.pov_y), p.height)
         h, w = pix.shape
         r = min(h - 1, max(0, int(y * h)))
         c = min(w - 1, max(0, int(x * w)))
@@ -201,18 +277,33 @@ class Viewer:
     def patch_map_view(self, p: ViewParams) -> np.ndarray:
         """The patch-size map as a colour picture (viridis, with its scale) at the view's size."""
         from holo2d.output import patch_map_image
+        from holo2d.render.projection import output_shape
 
         p = p.checked(self)
-        method = METHODS[p.method] if METHODS[p.method] in ("rpbe", "dapbe") else "rpbe"
+        if self.optics == "p1":
+            raise InputError("a plenoptic 1.0 raw has no patch-size map (its micro-images "
+                             "image the pupil); choose another overlay")
+        method = self.method_of(p)
+        method = method if method in ("rpbe", "dapbe") else "rpbe"
         with self.lock:
-            image, pm = self._render(method, (p.pov_x, p.pov_y), None)
-        return patch_map_image(pm, image.shape[:2])
+            pm = self.patch_map(method, (p.pov_x, p.pov_y))
+        return patch_map_image(pm, output_shape(self.lf, p.height))
+
+    @property
+    def raw_preview(self) -> np.ndarray:
+        """The pre-processed raw with the detected grid drawn on it (made on first use)."""
+        with self.lock:
+            if self._preview is None:
+                self._preview = _preview(self.lf.image, self.lf.camera)
+            return self._preview
 
     # ------------------------------------------------------------ reproduction
     def command(self, p: ViewParams, out: str = "view.png") -> str:
         """The ``holo2d extract`` command line that writes this view's pixels."""
+        from holo2d import api
+
         p = p.checked(self)
-        method = METHODS[p.method]
+        method = self.method_of(p)
         args = ["holo2d", "extract", str(self.raw), "-o", out]
         if self.camera_path:
             args += ["--camera", str(self.camera_path)]
@@ -221,43 +312,23 @@ class Viewer:
             args += ["--patch", f"{self.focus_of(p):g}"]
         if (p.pov_x, p.pov_y) != (0.0, 0.0):
             args += [f"--pov={p.pov_x:g},{p.pov_y:g}"]
-        if p.aperture > 0 and method in ("rpbe", "dapbe"):
+        if p.aperture > 0 and api.get_method(method).has_patch_map:
             args += ["--focus", f"{self.focus_of(p):g}", "--dof", f"{p.aperture:g}"]
-        args += ["--height", str(self.height)]
+        args += ["--height", str(p.height)]
         if p.stereo != "none":
             args += ["--stereo", f"{p.baseline:g}",
                      "--anaglyph" if p.stereo == "anaglyph" else "--side-by-side"]
         return shlex.join(args)
 
 
-def _half_dof(image, pix, focus, aperture, scale):
-    """Depth of field computed at half resolution and scaled back: a quarter of the work.
-
-    The page shows it while the full-resolution view (the one downloads and
-    the command line reproduce) is rendered.
-    """
-    from holo2d.render.dof import depth_of_field
-
-    h, w = (image.shape[0] // 2) * 2, (image.shape[1] // 2) * 2
-    small = image[:h, :w].reshape(h // 2, 2, w // 2, 2, *image.shape[2:]).mean((1, 3))
-    pm = pix[:h:2, :w:2]
-    out = depth_of_field(small, pm, focus, aperture, scale=scale / 2)
-    full = image.copy()
-    full[:h, :w] = np.repeat(np.repeat(out, 2, axis=0), 2, axis=1)
-    return full
-
-
-def _preview(image: np.ndarray, camera, height: int = DISPLAY_HEIGHT) -> np.ndarray:
-    """The raw, box-scaled to at most ``height`` rows, with the detected grid drawn on it.
+def _preview(pre: np.ndarray, camera, height: int = DISPLAY_HEIGHT) -> np.ndarray:
+    """The pre-processed raw, box-scaled to at most ``height`` rows, with the grid drawn on it.
 
     Each micro-image's pitch cell is outlined in yellow and its centre marked in red
     (the grid of SPEC §2, pre-processing's crop included).
     """
     from PIL import Image, ImageDraw
 
-    from holo2d.preprocess import preprocess
-
-    pre = preprocess(image, camera)
     f = max(1, int(np.ceil(pre.shape[0] / height)))
     h, w = (pre.shape[0] // f) * f, (pre.shape[1] // f) * f
     small = pre[:h, :w].reshape(h // f, f, w // f, f, *pre.shape[2:]).mean((1, 3))
