@@ -1,4 +1,4 @@
-"""The viewer's web app (FastAPI): the page, its rendered views and the command line.
+"""The viewer's web app (Starlette, served by uvicorn): the page, its rendered views and the command line.
 
 ``GET /`` the page; ``GET /api/info`` the raw's state (``ready`` once analysed);
 ``GET /api/view`` a view at ``height`` rows (JPEG for the screen, ``format=png``
@@ -66,83 +66,109 @@ class Loader:
         return self
 
 
+class _BadQuery(Exception):
+    pass
+
+
+def _query(request, name: str, kind, default):
+    """Query parameter ``name`` as ``kind`` (``default`` when absent); one clear line if not."""
+    raw = request.query_params.get(name)
+    if raw is None or raw == "":
+        return default
+    if kind is str:
+        return raw
+    try:
+        if kind is bool:
+            if raw.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(raw)
+            return raw.lower() in ("true", "1")
+        return kind(raw)
+    except ValueError:
+        what = {float: "a number", int: "a whole number", bool: "true or false"}[kind]
+        raise _BadQuery(f"{name} must be {what}, got '{raw}'") from None
+
+
 def create_app(make_viewer, start: bool = True):
     """The app for the viewer that ``make_viewer()`` builds (in a background thread).
 
-    ``make_viewer`` may also be a :class:`Loader`, started or not.
+    ``make_viewer`` may also be a :class:`Loader`, started or not.  The app is
+    Starlette's (FastAPI's own core, served by uvicorn as the ACR app is): a
+    few GET routes need no more, and it loads in a fifth of FastAPI's time,
+    which the first view waits for.
     """
-    from fastapi import FastAPI, HTTPException, Query
-    from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, Response
+    from starlette.applications import Starlette
+    from starlette.responses import FileResponse, JSONResponse, PlainTextResponse, Response
+    from starlette.routing import Route
 
     from holo2d.view.state import ViewParams
 
-    app = FastAPI(docs_url=None, redoc_url=None, openapi_url=None)
     loader = make_viewer if isinstance(make_viewer, Loader) else Loader(make_viewer)
-    app.state.loader = loader
     if start:
         loader.start()
 
+    class _Fail(Exception):
+        def __init__(self, status, detail):
+            self.status, self.detail = status, detail
+
     def viewer():
         if loader.error:
-            raise HTTPException(500, loader.error)
+            raise _Fail(500, loader.error)
         if loader.viewer is None:
-            raise HTTPException(503, "still analysing the raw")
+            raise _Fail(503, "still analysing the raw")
         return loader.viewer
 
-    def params(method, focus, pov_x, pov_y, aperture, stereo, baseline, height=None):
-        return ViewParams(method, focus, pov_x, pov_y, aperture, stereo, baseline, height)
+    def params(request, with_height=True):
+        q = lambda name, kind, default: _query(request, name, kind, default)  # noqa: E731
+        return ViewParams(q("method", str, "default"), q("focus", float, None),
+                          q("pov_x", float, 0.0), q("pov_y", float, 0.0),
+                          q("aperture", float, 0.0), q("stereo", str, "none"),
+                          q("baseline", float, 4.0),
+                          q("height", int, None) if with_height else None)
 
-    common = dict(method=Query("default"), focus=Query(None), pov_x=Query(0.0),
-                  pov_y=Query(0.0), aperture=Query(0.0), stereo=Query("none"),
-                  baseline=Query(4.0), height=Query(None))
+    def endpoint(fn):
+        """A route: InputError and bad queries are 400, the analysis' state 500/503."""
+        def run(request):
+            try:
+                return fn(request)
+            except (InputError, _BadQuery) as exc:
+                return JSONResponse({"detail": str(exc)}, status_code=400)
+            except _Fail as exc:
+                return JSONResponse({"detail": exc.detail}, status_code=exc.status)
+        return run
 
-    @app.get("/")
-    def page():
+    def page(request):
         return FileResponse(STATIC / "index.html", media_type="text/html")
 
-    @app.get("/static/{name}")
-    def static(name: str):
-        path = STATIC / name
+    def static(request):
+        name = request.path_params["name"]
         if name not in {p.name for p in STATIC.iterdir()}:
-            raise HTTPException(404)
-        return FileResponse(path)
+            return PlainTextResponse("not found", status_code=404)
+        return FileResponse(STATIC / name)
 
-    @app.get("/healthz")
-    def healthz():
-        return {"ok": True}
+    def healthz(request):
+        return JSONResponse({"ok": True})
 
-    @app.get("/api/info")
-    def info():
+    def info(request):
         if loader.error:
             return JSONResponse({"ready": False, "error": loader.error}, status_code=500)
         if loader.viewer is None:
-            return {"ready": False}
-        return {"ready": True, **loader.viewer.info()}
+            return JSONResponse({"ready": False})
+        return JSONResponse({"ready": True, **loader.viewer.info()})
 
-    def _guard(fn):
-        try:
-            return fn()
-        except InputError as exc:
-            raise HTTPException(400, str(exc)) from None
-
-    @app.get("/api/view")
-    def view(method: str = common["method"], focus: float | None = common["focus"],
-             pov_x: float = common["pov_x"], pov_y: float = common["pov_y"],
-             aperture: float = common["aperture"], stereo: str = common["stereo"],
-             baseline: float = common["baseline"], height: int | None = common["height"],
-             overlay: str = Query("none"), format: str = Query("jpeg")):
+    def view(request):
         t0 = time.perf_counter()
         v = viewer()
-        p = params(method, focus, pov_x, pov_y, aperture, stereo, baseline, height)
+        p = params(request)
+        overlay = _query(request, "overlay", str, "none")
+        fmt = "png" if _query(request, "format", str, "jpeg") == "png" else "jpeg"
         if overlay == "patch-map":
-            image = _guard(lambda: v.patch_map_view(p))
+            image = v.patch_map_view(p)
         elif overlay == "grid":
             image = v.raw_preview
         elif overlay == "none":
-            image = _guard(lambda: v.render(p))
+            image = v.render(p)
         else:
-            raise HTTPException(400, f"overlay must be none, patch-map or grid, got '{overlay}'")
-        fmt = "png" if format == "png" else "jpeg"
+            raise InputError(f"overlay must be none, patch-map or grid, got '{overlay}'")
         body = _encode(image, fmt)
         headers = {"Cache-Control": "no-store",
                    "X-Render-Ms": f"{1e3 * (time.perf_counter() - t0):.1f}"}
@@ -150,20 +176,24 @@ def create_app(make_viewer, start: bool = True):
             headers["Content-Disposition"] = 'attachment; filename="view.png"'
         return Response(body, media_type=f"image/{fmt}", headers=headers)
 
-    @app.get("/api/command", response_class=PlainTextResponse)
-    def command(method: str = common["method"], focus: float | None = common["focus"],
-                pov_x: float = common["pov_x"], pov_y: float = common["pov_y"],
-                aperture: float = common["aperture"], stereo: str = common["stereo"],
-                baseline: float = common["baseline"], height: int | None = common["height"]):
+    def command(request):
         v = viewer()
-        p = params(method, focus, pov_x, pov_y, aperture, stereo, baseline, height)
-        return _guard(lambda: v.command(p)) + "\n"
+        return PlainTextResponse(v.command(params(request)) + "\n")
 
-    @app.get("/api/depth")
-    def depth(x: float, y: float, pov_x: float = 0.0, pov_y: float = 0.0,
-              method: str = "default", height: int | None = None):
+    def depth(request):
         v = viewer()
-        p = ViewParams(method=method, pov_x=pov_x, pov_y=pov_y, height=height)
-        return {"focus": _guard(lambda: v.depth_at(p, x, y))}
+        x, y = _query(request, "x", float, None), _query(request, "y", float, None)
+        if x is None or y is None:
+            raise InputError("depth needs x and y, the point's fractions of the width and height")
+        p = ViewParams(method=_query(request, "method", str, "default"),
+                       pov_x=_query(request, "pov_x", float, 0.0),
+                       pov_y=_query(request, "pov_y", float, 0.0),
+                       height=_query(request, "height", int, None))
+        return JSONResponse({"focus": v.depth_at(p, x, y)})
 
+    routes = [Route("/", page), Route("/static/{name}", static), Route("/healthz", healthz),
+              Route("/api/info", info), Route("/api/view", endpoint(view)),
+              Route("/api/command", endpoint(command)), Route("/api/depth", endpoint(depth))]
+    app = Starlette(routes=routes)
+    app.state.loader = loader
     return app
