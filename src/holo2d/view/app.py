@@ -51,6 +51,9 @@ class Loader:
         def run():
             try:
                 self.viewer = make()
+                warm = getattr(self.viewer, "warm", None)
+                if warm is not None:
+                    threading.Thread(target=warm, name="holo2d-view-warm", daemon=True).start()
             except InputError as exc:
                 self.error = str(exc)
             except Exception as exc:  # noqa: BLE001 - shown on the page and the terminal

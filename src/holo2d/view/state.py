@@ -152,6 +152,7 @@ class Viewer:
         self._maps: OrderedDict = OrderedDict()
         self._estimates: OrderedDict = OrderedDict()
         self._preview = None
+        self._shown = threading.Event()
         if self.optics == "p2":
             step(self.STAGES[3])
             pm = self.patch_map("rpbe", (0.0, 0.0))
@@ -252,12 +253,33 @@ class Viewer:
         p = p.checked(self)
         with self.lock:
             if p.stereo == "none":
-                return self._one(p, (p.pov_x, p.pov_y))
+                out = self._one(p, (p.pov_x, p.pov_y))
+                self._shown.set()
+                return out
             (_, left), (_, right) = api.view_povs(p.baseline, None, None, (p.pov_x, p.pov_y))
             a, b = self._one(p, left), self._one(p, right)
+        self._shown.set()
         if p.stereo == "side-by-side":
             return np.concatenate([a, b], axis=1)
         return api.anaglyph(a, b, True)
+
+    def warm(self, wait: float = 30.0) -> None:
+        """Load the depth-of-field kernels (numba's start, its cache) once the first view is out.
+
+        The first aperture change then costs its rendering only, not the
+        second that loading them takes on a busy machine.  Under the lock: no
+        two of numba's parallel kernels run at once.
+        """
+        from holo2d.render.dof import depth_of_field, pixel_patch_sizes
+
+        self._shown.wait(wait)
+        with self.lock:
+            if self.optics == "p2":
+                pixel_patch_sizes(self.lf, self.patch_map("rpbe", (0.0, 0.0)),
+                                  (MIN_HEIGHT, MIN_HEIGHT), (0.0, 0.0))
+            img = np.zeros((40, 40, 3), np.float32)
+            pm = np.where(np.arange(40) < 20, 1.0, 10.0) * np.ones((40, 1))
+            depth_of_field(img, pm, 1.0, 1.0)      # a disc of 9 samples: both blur paths
 
     def depth_at(self, p: ViewParams, x: float, y: float) -> float:
         """The patch size at view position ``(x, y)`` (fractions of the width and height)."""
