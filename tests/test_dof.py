@@ -168,3 +168,39 @@ def test_extract_focus_dof_command_line(tmp_path, three_planes):
     bad = subprocess.run(cmd[:-3] + ["--method", "sspbe", "--patch", "9", "--dof", "2", "-y"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "patch-size map" in bad.stderr and not bad.stderr.count("\n") > 1
+
+
+@pytest.mark.parametrize("aperture", [1.0, 4.0])
+def test_windowed_layers_give_the_whole_image_blur(three_planes, aperture, monkeypatch):
+    """Each layer blurred in its row-band windows = blurred over the whole image.
+
+    To float rounding: the blur's running sums start at the window's edge
+    (1 ulp on under 1 % of the pixels where the wide discs are subsampled).
+    """
+    import holo2d.render.dof as dof
+
+    s, lf, res = three_planes
+    pm = pixel_patch_sizes(lf, res.patch_map, res.image.shape[:2])
+    windowed = depth_of_field(res.image, pm, float(pm.min()), aperture)
+    whole = lambda own, d, f=1, band=None: [((0, own.shape[0], 0, own.shape[1]),  # noqa: E731
+                                             (0, own.shape[0], 0, own.shape[1]))]
+    monkeypatch.setattr(dof, "layer_windows", whole)
+    d = np.abs(windowed - depth_of_field(res.image, pm, float(pm.min()), aperture))
+    assert d.max() <= 2.5e-7 and (d > 0).mean() < 0.01
+
+
+def test_nearest_micro_image_is_the_nearest_centre(three_planes):
+    from scipy.spatial import cKDTree
+
+    from holo2d.render.projection import output_grid
+
+    _, lf, res = three_planes
+    pm = np.arange(np.prod(lf.grid_shape), dtype=np.float64).reshape(lf.grid_shape)
+    shape = (97, 131)
+    got = pixel_patch_sizes(lf, pm, shape, refine=False).astype(np.int64)
+    xs, ys = output_grid(lf, shape)
+    pts = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
+    c = lf.centres.reshape(-1, 2)
+    d_got = np.hypot(*(c[got.ravel()] - pts).T)
+    d_best, _ = cKDTree(c).query(pts)
+    np.testing.assert_allclose(d_got, d_best, atol=1e-9)

@@ -158,8 +158,10 @@ def layer_windows(own: np.ndarray, diameter: float, f: int = 1, band: int | None
     whatever the window), clipped to the image.  Cores do not overlap, and a
     core pixel's blur reads only the window, never its edge, unless that edge
     is the image's: each pixel's value depends on the layer and the disc, not
-    on the windows (:func:`depth_of_field` of a sparse layer blurs a fraction
-    of the image).
+    on the windows, to float rounding (the blur's running sums start at the
+    window's edge; the windows themselves depend on the inputs only, so a
+    rendering is repeated to the bit).  :func:`depth_of_field` of a sparse
+    layer blurs a fraction of the image.
 
     Returns
     -------
