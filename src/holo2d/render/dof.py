@@ -43,10 +43,9 @@ TOLERANCE = 1.0
 #: at most this many depth layers (a wider spread per layer beyond)
 MAX_LAYERS = 16
 #: a disc wider than this many samples is blurred on an image subsampled to keep it this wide
-#: (6 rather than 12: half the time of a focus change at 720 rows, while the PSNR against the
-#: simulator's ground truth moved by 0.6 dB at most, 0.1 dB typically, on slanted-21 and
-#: random-23 at apertures 2-6)
-_SUBSAMPLE_AT = 6.0
+#: (6 was measured too: no faster at 664 rows on the 1 MP bench raw, the box and return
+#: per window costing what the shorter runs save)
+_SUBSAMPLE_AT = 12.0
 
 
 def disc_rows(diameter: float) -> tuple[np.ndarray, np.ndarray]:
