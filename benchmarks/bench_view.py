@@ -24,12 +24,30 @@ modules copied in) the same is run on it, alternated with the current one
 case by case; its page's requests are replayed (its views are 720 rows
 whatever the screen, with a half-resolution depth-of-field answer first).
 
-Measured on the 2-core machine while other work loaded it (load average 6-9),
-so the figures are noisy; the ratios are of medians in the same run
-(``--changes 8``; baseline = the viewer before the screen-resolution views)::
+Measured on the 2-core machine while other work loaded it (load average 6-9:
+each process gets a fraction of a core, so every figure is several times an
+idle machine's and noisy; the ratios are of medians in the same run).
+``python benchmarks/bench_view.py --baseline-src /tmp/base/src --changes 8
+--repeat 2``, the baseline being the viewer before the views at the screen's
+resolution (commit f9ef476), ms, median / max::
 
-    case                     current: median / max ms     baseline: median / max ms
-    first view, --camera     see the docstring's table below
+                               current first  current final  baseline first  baseline final  ratio (final)
+    first view, --camera                         1292 / 1323                     1995 / 2175     0.65
+    first view, grid detected                    6518 / 8115                     8183 / 9765     0.80
+    focus (aperture 2)          107 /  147        414 /  684     130 /  199       618 /  816     0.67
+    aperture                    128 /  199        468 /  661     130 /  204       514 /  711     0.91
+    PoV (all in focus)          142 /  158        142 /  158     189 /  289       189 /  289     0.75
+    PoV (aperture 2)            419 /  591       1242 / 2044     951 / 1262      1427 / 1812     0.87
+    method                       42 /   95         42 /   95      39 / 7231        39 / 7231     1.08
+
+(the baseline's 7.2 s is its refocus: plenoptic 1.0's shift-and-add run on
+this plenoptic 2.0 raw; the current one renders SSPBe at the focal plane.)
+An earlier run of the same command, under a heavier load (``--changes 6``),
+gave first views of 3.0 s (current, then on FastAPI) and 3.6 s (baseline),
+and focus changes of 125 / 506 ms (first / final) against 205 / 942 ms.
+The baseline's first images are its half-resolution depth of field, an
+approximation; every image the current viewer shows is an ``extract``
+output at its height.
 """
 from __future__ import annotations
 
