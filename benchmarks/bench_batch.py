@@ -74,7 +74,7 @@ def serial(raws, ds: Path, out: Path, settings) -> float:
 
 def _warm(path):
     from holo2d.batch import BatchJob, run_task  # noqa: F401 -- imports and numba's cache
-    import holo2d.cli  # noqa: F401
+    import holo2d.extraction  # noqa: F401
     return os.getpid()
 
 
@@ -136,8 +136,9 @@ def full_size(tmp: Path, repeat: int) -> dict:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from bench_dapbe import make_raw
 
-    from holo2d.batch import _extract, find_inputs, plan_jobs, settings_from_args
+    from holo2d.batch import _extract, find_inputs, plan_jobs
     from holo2d.camera import Camera
+    from holo2d.cli_batch import settings_from_args
     from holo2d.io import read_image, write_image
 
     ds = tmp / "full"
@@ -182,7 +183,7 @@ def main(argv=None):
     import logging
 
     import distributed  # noqa: F401 -- its loggers are set on import; quiet them after
-    from holo2d.batch import settings_from_args
+    from holo2d.cli_batch import settings_from_args
 
     logging.getLogger("distributed").setLevel(logging.ERROR)
 

@@ -21,8 +21,9 @@ import pytest
 
 from holo2d import __version__
 from holo2d.batch import (MANIFEST, PROBE, BatchJob, _probe, check_out, find_inputs, input_key,
-                          plan_jobs, run_batch, run_task, settings_from_args, settings_id)
+                          plan_jobs, run_batch, run_task, settings_id)
 from holo2d.camera import Camera
+from holo2d.cli_batch import settings_from_args
 from holo2d.errors import InputError
 from holo2d.io import write_image
 from holo2d.methods import DEFAULT

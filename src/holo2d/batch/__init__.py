@@ -1,8 +1,8 @@
-"""``holo2d batch``: the extraction of many raws on dask.distributed, resumable.
+"""The extraction of many raws on dask.distributed, resumable (``holo2d batch``).
 
 One task per input file (a still raw or a whole holoscopic video) runs the
-``holo2d extract`` command's own function on a Dask worker, with the batch's
-extract options (a video goes through its resumable
+``holo2d extract`` command's own function (:func:`holo2d.extraction.extract_file`)
+on a Dask worker, with the batch's extract options (a video goes through its resumable
 :func:`holo2d.sequence.extract_sequence`), so a raw's outputs are those of
 ``holo2d extract RAW -o OUT/<its path>``.  Dask schedules, retries the tasks
 of a worker that died and reports progress; holo2d adds what a dataset needs
@@ -33,15 +33,14 @@ around it:
 Modules, one concern each: :mod:`.discovery` (inputs, cameras, jobs, OUT),
 :mod:`.manifest` (``batch.json`` and the resume keys), :mod:`.settings` (the
 ``extract`` options a batch passes on), :mod:`.task` (one input on a worker),
-:mod:`.execution` (the Dask client and the jobs on it), :mod:`.report` (what
-a batch did) and :mod:`.command` (``holo2d batch``).  Settings, task and
-command stand on the ``holo2d extract`` command itself (:mod:`holo2d.cli`),
-so that a batch's raw gets exactly what ``extract`` gives; the rest does not
-import the command line.
+:mod:`.execution` (the Dask client and the jobs on it) and :mod:`.report`
+(what a batch did).  Settings and task stand on the function of ``holo2d
+extract`` (:mod:`holo2d.extraction`), so that a batch's raw gets exactly what
+``extract`` gives; no module of the package imports the command line, whose
+``holo2d batch`` is :mod:`holo2d.cli_batch`.
 
 See ``docs/batch.md`` for the cluster set-up and the 100k-capture plan.
 """
-from holo2d.batch.command import batch_command, settings_from_args
 from holo2d.batch.discovery import (PROBE, BatchJob, Found, camera_file, check_out, find_inputs,
                                     plan_jobs)
 from holo2d.batch.execution import run_batch
@@ -50,6 +49,5 @@ from holo2d.batch.report import BatchResult
 from holo2d.batch.settings import Settings, check_settings, extract_parameters
 from holo2d.batch.task import _extract, _probe, run_task
 
-__all__ = ["MANIFEST", "BatchJob", "BatchResult", "Found", "Manifest", "Settings", "batch_command",
-           "find_inputs", "input_key", "plan_jobs", "run_batch", "run_task", "settings_from_args",
-           "settings_id"]
+__all__ = ["MANIFEST", "BatchJob", "BatchResult", "Found", "Manifest", "Settings", "find_inputs",
+           "input_key", "plan_jobs", "run_batch", "run_task", "settings_id"]

@@ -1,11 +1,12 @@
 """The settings of a batch: the options of ``holo2d extract`` (shared, not copied), output types.
 
 A batch's raw gets exactly what ``holo2d extract`` gives with the same
-options, so the settings are that command's own click options: this module
-stands on :mod:`holo2d.cli`.
+options, so the settings are the keywords of the function that both run,
+:func:`holo2d.extraction.extract_file`, with its defaults.
 """
 from __future__ import annotations
 
+import inspect
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,14 +15,15 @@ from holo2d.batch.discovery import _file_sha256
 from holo2d.errors import InputError
 from holo2d.methods import DEFAULT
 
-#: options of ``holo2d extract`` that batch sets itself for each raw
-NOT_PASSED = ("raw", "out", "patch_map", "save_camera", "overwrite", "verbose", "quiet")
+#: keywords of :func:`holo2d.extraction.extract_file` that batch sets itself for each raw
+NOT_PASSED = ("raw", "out", "patch_map", "save_camera", "overwrite", "read_ahead", "on_output")
 
 
 def extract_parameters() -> list:
-    """The click options of ``holo2d extract`` that ``holo2d batch`` passes on to it."""
-    from holo2d.cli import extract
-    return [p for p in extract.params if p.name not in NOT_PASSED]
+    """The keywords of ``holo2d extract`` (:func:`~holo2d.extraction.extract_file`) that a batch passes on."""
+    from holo2d.extraction import extract_file
+    return [p for p in inspect.signature(extract_file).parameters.values()
+            if p.kind is p.KEYWORD_ONLY and p.name not in NOT_PASSED]
 
 
 @dataclass(frozen=True)
@@ -31,9 +33,10 @@ class Settings:
     Attributes
     ----------
     extract : dict
-        Keyword arguments of the ``holo2d extract`` command, as its click
-        options parse them (:func:`holo2d.batch.settings_from_args`); ``camera`` applies
-        to every raw.  Missing keys take ``extract``'s defaults.
+        Keyword arguments of :func:`holo2d.extraction.extract_file`, the
+        options of ``holo2d extract`` as its command line parses them
+        (:func:`holo2d.cli_batch.settings_from_args`); ``camera`` applies to
+        every raw.  Missing keys take ``extract``'s defaults.
     patch_map : bool
         Also write each raw's patch-size map as ``<stem>_patch_map.npy`` (and
         its picture) beside its image.
@@ -70,11 +73,7 @@ def _extract_names() -> set:
 
 def _extract_defaults() -> dict:
     """``holo2d extract``'s default value of every option that batch passes on."""
-    from holo2d.cli import extract
-
-    ctx = extract.make_context("extract", ["RAW", "-o", "OUT"])
-    names = _extract_names()
-    return {k: v for k, v in ctx.params.items() if k in names}
+    return {p.name: p.default for p in extract_parameters()}
 
 
 def check_settings(s: Settings, videos: bool = False) -> None:

@@ -1,9 +1,9 @@
 """One input on a worker: ``holo2d extract``'s own function run on it, its manifest record.
 
-The task runs the command itself (its click callback, in the worker's
-process), so a batch writes what ``holo2d extract RAW -o OUTPUT [options]``
-writes; a bad input is one record with its one-line error, never an
-exception.
+The task runs the function that the ``extract`` command runs,
+:func:`holo2d.extraction.extract_file`, in the worker's process, so a batch
+writes what ``holo2d extract RAW -o OUTPUT [options]`` writes; a bad input is
+one record with its one-line error, never an exception.
 """
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ import glob
 import itertools
 import logging
 import os
-import sys
 import threading
 import time
 from pathlib import Path
@@ -27,55 +26,23 @@ from holo2d.io import tagged_path
 log = logging.getLogger("holo2d")
 
 
-class _ThreadStdout:
-    """``sys.stdout`` of a worker that a thread can capture (the paths ``extract`` echoes)."""
-
-    def __init__(self, real):
-        self.real = real
-        self.local = threading.local()
-
-    def write(self, text):
-        return (getattr(self.local, "buf", None) or self.real).write(text)
-
-    def __getattr__(self, name):            # flush, encoding, isatty, ... of the real stream
-        return getattr(getattr(self.local, "buf", None) or self.real, name)
-
-
-_stdout_lock = threading.Lock()
-
-
-@contextlib.contextmanager
-def _captured_stdout():
-    """What this thread writes to stdout, into a buffer (other threads write as before)."""
-    import io as _io
-
-    with _stdout_lock:
-        if not isinstance(sys.stdout, _ThreadStdout):
-            sys.stdout = _ThreadStdout(sys.stdout)
-        proxy = sys.stdout
-    buf = _io.StringIO()
-    proxy.local.buf = buf
-    try:
-        yield buf
-    finally:
-        proxy.local.buf = None
-
-
 def _extract(job: BatchJob, s: Settings) -> tuple[list, object]:
     """Run ``holo2d extract`` on one input; (the paths it wrote, the camera it used).
 
-    The command itself runs (its click callback, in this process), so a batch
-    writes what ``holo2d extract RAW -o OUTPUT [options]`` writes.
+    The command's own function runs (:func:`holo2d.extraction.extract_file`,
+    in this process), so a batch writes what ``holo2d extract RAW -o OUTPUT
+    [options]`` writes.
     """
+    import inspect
     import tempfile
 
-    from holo2d.cli import extract
     from holo2d.camera import Camera
+    from holo2d.extraction import extract_file
 
     kwargs = s.options()
     if job.camera_file:
         kwargs["camera"] = job.camera_file
-    takes = {p.name for p in extract.params}
+    takes = set(inspect.signature(extract_file).parameters)
     out = Path(job.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     pmap = tagged_path(out.with_suffix(".npy"), "patch_map") if s.patch_map and not job.video \
@@ -87,13 +54,22 @@ def _extract(job: BatchJob, s: Settings) -> tuple[list, object]:
             stale.unlink()
     for path in [out] + ([pmap, pmap.with_suffix(".png")] if pmap else []):
         _remove_parts(path)
-    with tempfile.TemporaryDirectory(prefix="holo2d-batch-") as tmp, _captured_stdout() as buf:
+    _quiet()
+    with tempfile.TemporaryDirectory(prefix="holo2d-batch-") as tmp:
         saved = Path(tmp) / "camera.toml"
-        extract.callback(raw=job.source, out=str(out), patch_map=None if pmap is None else str(pmap),
-                         save_camera=str(saved), quiet=True, **kwargs)
+        res = extract_file(raw=job.source, out=str(out), patch_map=None if pmap is None else str(pmap),
+                           save_camera=str(saved), **kwargs)
         camera = Camera.load(saved)
-    written = [Path(line) for line in buf.getvalue().splitlines() if line.strip()]
-    return written, camera
+    return res.outputs, camera
+
+
+def _quiet() -> None:
+    """The worker's output as ``holo2d extract -q`` sets it: no progress bars, holo2d's warnings."""
+    from holo2d.progress import set_quiet
+
+    logging.basicConfig(format="holo2d: %(message)s", level=logging.WARNING)
+    logging.getLogger("holo2d").setLevel(logging.WARNING)
+    set_quiet(True)
 
 
 def _remove_parts(path: Path) -> None:

@@ -1,4 +1,8 @@
 """``holo2d batch``: the command line of a batch (:func:`holo2d.batch.run_batch`).
+
+Its options are ``holo2d extract``'s own click options (shared, not copied),
+those that :func:`holo2d.extraction.extract_file` takes and a batch passes on
+to every raw, and the batch's own (OUT, the scheduler, the output types).
 """
 from __future__ import annotations
 
@@ -9,8 +13,8 @@ import click
 
 from holo2d.batch.execution import run_batch
 from holo2d.batch.report import report
-from holo2d.batch.settings import Settings, _extract_names, extract_parameters
-from holo2d.cli import common_options
+from holo2d.batch.settings import Settings, _extract_names
+from holo2d.cli import common_options, extract
 from holo2d.io import WRITE_SUFFIXES
 from holo2d.video import VIDEO_SUFFIXES
 
@@ -80,4 +84,4 @@ def batch_command(inputs, out, scheduler, workers, suffix, video_suffix, patch_m
 
 
 # the options of `holo2d extract`, shared (not copied): a raw gets exactly what extract gives
-batch_command.params[-2:-2] = extract_parameters()
+batch_command.params[-2:-2] = [p for p in extract.params if p.name in _extract_names()]
