@@ -172,17 +172,31 @@ def test_an_image_that_is_neither_gray_nor_rgb_is_refused_in_one_line(shape, suf
         encode_image(np.zeros(shape, np.float32), suffix)
 
 
-def test_a_raw_read_ahead_is_the_file_and_anything_unusual_is_left_to_read_image(tmp_path):
-    """The command line reads a PNG raw's bytes while it loads its modules (cli._read_ahead)."""
+def test_a_raw_read_ahead_is_the_decoded_file_and_anything_unusual_is_left_to_read_image(tmp_path):
+    """The command line reads and decodes a PNG raw while it loads its modules (cli._read_ahead)."""
     from holo2d.cli import _read_ahead
     a = np.random.default_rng(10).integers(0, 65536, (30, 41, 3)).astype(np.uint16)
     p = tmp_path / "raw.png"
     p.write_bytes(imagecodecs.png_encode(a))
     ahead = _read_ahead(p)
-    data = ahead()
-    assert data == p.read_bytes()
-    assert ahead() is None                                # handed over, not kept (memory)
-    np.testing.assert_array_equal(read_image(p, data=data), read_image(p))
+    image, data = ahead()
+    assert data is None and image.dtype == np.float32
+    np.testing.assert_array_equal(image, read_image(p))   # the very values of read_image
+    assert ahead() == (None, None)                        # handed over, not kept (memory)
+    # a PNG layout that read_float leaves to imagecodecs (palette): its bytes, for read_image
+    pal = tmp_path / "pal.png"
+    from PIL import Image
+    Image.fromarray(a[..., 0].astype(np.uint8)).convert("P").save(pal)
+    image, data = _read_ahead(pal)()
+    assert image is None and data == pal.read_bytes()
+    np.testing.assert_array_equal(read_image(pal, data=data), read_image(pal))
+    # a cut file: its bytes, and read_image names the problem
+    cut = tmp_path / "cut.png"
+    cut.write_bytes(p.read_bytes()[:200])
+    image, data = _read_ahead(cut)()
+    assert image is None and data == cut.read_bytes()
+    with pytest.raises(InputError, match="not a valid or complete"):
+        read_image(cut, data=data)
     (tmp_path / "raw.tif").write_bytes(b"II*\x00")
     for other in (tmp_path / "missing.png", tmp_path, tmp_path / "raw.tif"):
-        assert _read_ahead(other)() is None
+        assert _read_ahead(other)() == (None, None)

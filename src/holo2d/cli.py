@@ -44,35 +44,47 @@ from holo2d.progress import set_quiet
 log = logging.getLogger("holo2d")
 
 def _read_ahead(path):
-    """Start reading a PNG file's bytes in a thread; a function that returns them (or None).
+    """Start reading and decoding a PNG file in a thread; a function that returns
+    ``(image, data)``: the float32 image (:func:`holo2d.png.read_float`), else the
+    file's bytes, else ``(None, None)``.
 
-    The interpreter spends 0.1-0.2 s loading NumPy and holo2d before a raw is read;
-    a big raw's file (110 MB for 6000 x 3996 at 16 bits) is read meanwhile, the
-    read releasing the GIL.  Anything unusual (not a plain .png file, an error)
-    gives None, and the file is read, and its problem reported, as usual.
+    The interpreter spends 0.1-0.2 s loading NumPy and holo2d before a raw is
+    needed: the file is read meanwhile (110 MB for a 6000 x 3996 raw at 16 bits)
+    and, once NumPy has loaded, decoded, the inflating and the row filters
+    releasing the GIL while this thread imports the rest (on a 1296 x 864 raw,
+    the decode's 15-25 ms come off the command's time).  Anything unusual (not a
+    plain .png file, an error, a PNG layout that :func:`read_float` leaves to
+    imagecodecs) gives what could be done, and :func:`holo2d.io.read_image` reads
+    the rest, and reports its problem, as usual.
     """
     import threading
 
     p = Path(path)
     try:
         if p.suffix.lower() != ".png" or not p.is_file():
-            return lambda: None
+            return lambda: (None, None)
     except OSError:
-        return lambda: None
+        return lambda: (None, None)
     box = []
 
     def read():
         try:
-            box.append(p.read_bytes())
+            data = p.read_bytes()
         except OSError:
-            pass
+            return
+        try:
+            from holo2d import png
+            image = png.read_float(data)
+        except Exception:   # anything odd: read_image decodes again and names the problem
+            image = None
+        box.append((image, None) if image is not None else (None, data))
 
     thread = threading.Thread(target=read, name="holo2d-read-ahead", daemon=True)
     thread.start()
 
     def result():  # handed over once, not kept: the bytes are freed once decoded
         thread.join()
-        return box.pop() if box else None
+        return box.pop() if box else (None, None)
 
     return result
 
@@ -458,7 +470,10 @@ def extract(raw, out, method, optics, camera, pitch, pitch_x, pitch_y, offset, r
     outputs = _single_outputs(raw, out, api.view_povs(stereo, grid_views, view_step, pov_xy),
                               patches, side_by_side, anaglyph, patch_map, overwrite)
     from holo2d.io import read_image
-    image = read_image(raw, data=ahead())
+    image, data = ahead()
+    if image is None:
+        image = read_image(raw, data=data)
+    del data
     cam = _camera(opts)
     gain = _gain(image, exposure)
     lf = api.prepare(image, cam, owned=True)  # read's own float image: no copy

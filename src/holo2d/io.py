@@ -10,9 +10,7 @@ overwritten.
 from __future__ import annotations
 
 import contextlib
-import glob
 import os
-import tempfile
 from pathlib import Path
 from typing import Iterator
 
@@ -186,6 +184,23 @@ def check_new(path, overwrite: bool = False) -> None:
     refuse_existing(path)
 
 
+def _new_beside(path: Path, suffix: str):
+    """A new, empty file ``.<name>.<random><suffix>`` beside ``path``, mode 0600: ``(fd, name)``.
+
+    :func:`tempfile.mkstemp`'s rule (``O_EXCL``, another name on a clash), without
+    importing :mod:`tempfile` and its imports on every write (3-4 ms of a command).
+    """
+    folder = path.parent if str(path.parent) else Path(".")
+    for _ in range(100):
+        name = os.fspath(folder / f".{path.name}.{os.urandom(6).hex()}{suffix}")
+        try:
+            return os.open(name, os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0),
+                           0o600), name
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name beside '{path}'")
+
+
 @contextlib.contextmanager
 def atomic_path(path, suffix: str = ".part") -> Iterator[Path]:
     """A temporary path beside ``path`` that becomes ``path`` when the block succeeds.
@@ -196,8 +211,7 @@ def atomic_path(path, suffix: str = ".part") -> Iterator[Path]:
     never left half-written.
     """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix,
-                               dir=path.parent if str(path.parent) else ".")
+    fd, tmp = _new_beside(path, suffix)
     os.close(fd)
     try:
         yield Path(tmp)
@@ -278,6 +292,8 @@ def sequence_paths(source) -> list[Path]:
         paths = [p for p in sorted(Path(source).iterdir())
                  if p.suffix.lower() in READ_SUFFIXES and not p.name.startswith(".")]
     else:   # a glob: its image files (folders, other files and hidden files left out)
+        import glob
+
         paths = [Path(p) for p in sorted(glob.glob(source))]
         paths = [p for p in paths if p.is_file() and p.suffix.lower() in READ_SUFFIXES
                  and not p.name.startswith(".")]

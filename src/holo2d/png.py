@@ -261,6 +261,42 @@ def _deflate_strip(flat, y0, y1, depth, last):
     return data, codec.adler32(rows), rows.size
 
 
+def _in_threads(func, jobs, n: int) -> list:
+    """``[func(*job) for job in jobs]``, on this thread and ``n - 1`` more taking the next job.
+
+    Plain threads, not a :mod:`concurrent.futures` pool: a small image's strips
+    are done before a pool's imports would be (2 ms).  The first error is raised.
+    """
+    out = [None] * len(jobs)
+    if n <= 1:
+        return [func(*job) for job in jobs]
+    todo = iter(range(len(jobs)))
+    lock = threading.Lock()
+    errors = []
+
+    def work():
+        while not errors:
+            with lock:
+                i = next(todo, None)
+            if i is None:
+                return
+            try:
+                out[i] = func(*jobs[i])
+            except BaseException as exc:   # handed to the caller
+                errors.append(exc)
+
+    helpers = [threading.Thread(target=work, name="holo2d-deflate", daemon=True)
+               for _ in range(n - 1)]
+    for t in helpers:
+        t.start()
+    work()
+    for t in helpers:
+        t.join()
+    if errors:
+        raise errors[0]
+    return out
+
+
 def encode(image: np.ndarray, bits: int | None = None) -> bytes:
     """PNG bytes of a gray or RGB image ``(H, W[, 3])``.
 
@@ -290,13 +326,7 @@ def encode(image: np.ndarray, bits: int | None = None) -> bytes:
     flat = image.reshape(h, w * channels)
     step = max(1, STRIP // (w * channels * depth // 8 + 1))
     jobs = [(flat, y0, min(h, y0 + step), depth, y0 + step >= h) for y0 in range(0, h, step)]
-    n = min(threads.num_threads(), len(jobs))
-    if n > 1:
-        from concurrent.futures import ThreadPoolExecutor
-        with ThreadPoolExecutor(n, thread_name_prefix="holo2d-deflate") as pool:
-            strips = list(pool.map(lambda job: _deflate_strip(*job), jobs))
-    else:
-        strips = [_deflate_strip(*job) for job in jobs]
+    strips = _in_threads(_deflate_strip, jobs, min(threads.num_threads(), len(jobs)))
     adler = 1
     for _, a, size in strips:
         adler = _adler32_combine(adler, a, size)

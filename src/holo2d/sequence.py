@@ -22,11 +22,8 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-import json
 import logging
-import shutil
 from collections import deque
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -183,6 +180,8 @@ def _remove_stale_parts(work: Path) -> None:
 
 def _resume_state(work: Path, record: dict, camera: Camera | None) -> Camera | None:
     """Check a work folder's manifest against this run; the camera to use."""
+    import json
+
     path = work / MANIFEST
     if not path.exists():
         return camera
@@ -245,6 +244,8 @@ def extract_sequence(source, output, camera: Camera | None = None, method: str =
     >>> res.outputs, res.written                                                 # doctest: +SKIP
     ([PosixPath('shot_2d.mp4')], 250)
     """
+    import json   # here, as the pools below: not imported by a single image's extraction
+
     if "patch_map" in options:
         raise InputError("a patch-size map is written for single images only; extract one "
                          "frame to see it")
@@ -332,6 +333,8 @@ def _render_frames(frames, src, done, work, camera, method, views, bits, to_vide
     order by one more; a frame that fails stops the run at its own index, with
     every frame before it written.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     written = 0
     size = None
     bar = progress(total=len(src) - done, desc=f"{method} frames", unit="frame")
@@ -405,6 +408,8 @@ def _render_frames(frames, src, done, work, camera, method, views, bits, to_vide
 
 def _prefetch(frames):
     """Iterate over ``frames`` with the next one decoded in a thread meanwhile."""
+    from concurrent.futures import ThreadPoolExecutor
+
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="holo2d-read") as reader:
         it = iter(frames)
         nxt = reader.submit(next, it, None)
@@ -437,5 +442,7 @@ def _publish(work: Path, out: Path, src: FrameSource, tags, to_video: bool, fps:
             frames = (read_image(_frame_file(work, n, tag)) for n in src.names)
             encode_video(tmp, progress(frames, total=len(src), desc=f"encoding {tmp.name}",
                                        unit="frame"), fps, crf=crf, suffix=out.suffix)
+    import shutil
+
     shutil.rmtree(work)
     return dests
