@@ -46,12 +46,16 @@ def mean_micro_image(lf: LightField) -> np.ndarray:
     # compiled core), then the channels: no full-size luminance copy of the 4D view
     from holo2d import _resample, threads
 
-    data = lf.data if lf.data.ndim == 5 else lf.data[..., None]
-    L, K, V, U, C = data.shape
+    # (a resampled grid's samples a band of rows at a time: never all in memory)
+    L, K = lf.grid_shape
+    V, U = lf.samples
+    C = lf.channels
     rows = np.empty((L, V, U, C))
-    _resample.row_sums(data, rows, threads.num_threads())
+    for l0, l1, _, data in lf.data_bands():
+        data = data if data.ndim == 5 else data[..., None]
+        _resample.row_sums(data, rows[l0:l1], threads.num_threads())
     mean = rows.sum(axis=0) / (L * K)
-    return mean.mean(axis=-1) if lf.data.ndim == 5 else mean[..., 0]
+    return mean.mean(axis=-1) if lf.image.ndim == 3 else mean[..., 0]
 
 
 def radial_profile(image: np.ndarray, step: float = GAIN_STEP) -> np.ndarray:

@@ -497,6 +497,30 @@ class Camera:
         return cls.from_dict(d)
 
 
+class _Samples:
+    """:attr:`LightField.data`: the 4D samples, resampled from the image on first use.
+
+    A light field made with ``data=None`` resamples its micro-images only when
+    something reads :attr:`LightField.data` (then keeps them); the default
+    method reads them band by band instead (:meth:`LightField.data_bands`), so
+    that a 6000 x 3996 raw never holds its 0.27 GiB of 4D samples beside the
+    image and the output.  Read by the dataclass as a field without a default.
+    """
+
+    def __get__(self, lf, owner=None):
+        if lf is None:
+            raise AttributeError("data")   # for dataclasses: the field has no default
+        data = lf.__dict__["_data"]
+        if data is None:
+            du, dv = lf.sample_offsets()
+            data = lf.sample(du, dv)
+            lf.__dict__["_data"] = data
+        return data
+
+    def __set__(self, lf, value):
+        lf.__dict__["_data"] = value
+
+
 @dataclass(frozen=True)
 class LightField:
     """The 4D view of a pre-processed holoscopic image.
@@ -504,7 +528,10 @@ class LightField:
     Attributes
     ----------
     data : (L, K, n_y, n_x[, C]) float32 array
-        ``data[l, k, v, u]``: sample (u, v) of micro-image (k, l).
+        ``data[l, k, v, u]``: sample (u, v) of micro-image (k, l).  On a grid
+        not aligned with the pixels it is resampled from ``image`` when first
+        read (:class:`_Samples`); :meth:`data_bands` gives it a band of
+        micro-image rows at a time without keeping it.
     centres : (L, K, 2) float64 array
         Continuous (x, y) centre of each micro-image in the pre-processed image.
     camera : Camera
@@ -519,7 +546,7 @@ class LightField:
         each micro-image's pitch cell; sampling never reads outside them.
     """
 
-    data: np.ndarray
+    data: np.ndarray = _Samples()
     centres: np.ndarray
     camera: Camera
     shape: tuple
@@ -529,16 +556,46 @@ class LightField:
     @property
     def grid_shape(self) -> tuple[int, int]:
         """``(L, K)``: rows and columns of complete micro-images."""
-        return self.data.shape[0], self.data.shape[1]
+        return self.centres.shape[0], self.centres.shape[1]
 
     @property
     def samples(self) -> tuple[int, int]:
         """``(n_y, n_x)``: samples per micro-image."""
-        return self.data.shape[2], self.data.shape[3]
+        data = self.__dict__["_data"]
+        return self.camera.samples if data is None else (data.shape[2], data.shape[3])
 
     @property
     def channels(self) -> int:
-        return 1 if self.data.ndim == 4 else self.data.shape[4]
+        data = self.__dict__["_data"]
+        if data is None:
+            return 1 if self.image.ndim == 2 else self.image.shape[2]
+        return 1 if data.ndim == 4 else data.shape[4]
+
+    def data_bands(self, max_bytes: int = 32 << 20, halo: int = 0):
+        """The 4D samples a band of micro-image rows at a time, none of them kept.
+
+        Yields ``(l0, l1, h0, data)``: ``data`` holds rows ``h0 <= l < h0 +
+        len(data)`` of :attr:`data` (the same numbers), which take in rows ``l0 <=
+        l < l1`` and ``halo`` rows on either side (within the grid); the ``l0 ..
+        l1`` cover the grid once, in order.  Samples already made (an aligned
+        grid's view of the image, or a :attr:`data` that was read) come whole, as
+        one band; else each band is resampled (about ``max_bytes`` of samples).
+        """
+        L, K = self.grid_shape
+        data = self.__dict__["_data"]
+        if data is not None:
+            yield 0, L, 0, data
+            return
+        ny, nx = self.samples
+        row = K * ny * nx * self.channels * 4
+        step = max(1, max_bytes // max(1, row) - 2 * halo)
+        du, dv = self.sample_offsets()
+        for l0 in range(0, L, step):
+            l1 = min(L, l0 + step)
+            h0, h1 = max(0, l0 - halo), min(L, l1 + halo)
+            from holo2d.resample import micro_image_samples
+            yield l0, l1, h0, micro_image_samples(self.image, self.centres[h0:h1],
+                                                  self.bounds[:, h0:h1], du, dv)
 
     @property
     def extent(self) -> tuple[float, float, float, float]:
@@ -647,7 +704,9 @@ def light_field(image: np.ndarray, camera: Camera) -> LightField:
     -------
     LightField
         A zero-copy view where :meth:`Camera.is_aligned`, else a bilinear
-        resampling of each micro-image at unit spacing around its centre.
+        resampling of each micro-image at unit spacing around its centre,
+        made when ``data`` is first read (or a band at a time,
+        :meth:`LightField.data_bands`).
 
     Examples
     --------
@@ -664,13 +723,12 @@ def light_field(image: np.ndarray, camera: Camera) -> LightField:
     centres = camera.centres((h, w))
     bounds = cell_bounds(centres, camera, (h, w))
     ny, nx = camera.samples
-    lf = LightField(data=np.empty((L, K, 0, 0)), centres=centres, camera=camera,
-                    shape=(h, w), image=image, bounds=bounds)
+    lf = LightField(data=None, centres=centres, camera=camera, shape=(h, w), image=image,
+                    bounds=bounds)
     if camera.is_aligned():
         x0 = int(round(centres[0, 0, 0] - nx / 2))
         y0 = int(round(centres[0, 0, 1] - ny / 2))
         block = image[y0:y0 + L * ny, x0:x0 + K * nx]
         data = block.reshape((L, ny, K, nx) + image.shape[2:]).swapaxes(1, 2)
-    else:
-        data = lf.sample(np.arange(nx) - (nx - 1) / 2, np.arange(ny) - (ny - 1) / 2)
-    return dataclasses.replace(lf, data=data)
+        return dataclasses.replace(lf, data=data)
+    return lf   # resampled when first read (:attr:`LightField.data`, :meth:`LightField.data_bands`)

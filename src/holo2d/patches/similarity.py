@@ -389,7 +389,9 @@ def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> np.nd
     Compiled (Cython with OpenMP, ``holo2d.patches._similarity``), parallel
     over micro-images, the same numbers for any thread count; the
     luma is computed on the fly, only inside the boxes the lookups read.
-    Where a neighbour's searches run along u or v by whole samples (square
+    A resampled (hexagonal, fractional, rotated) grid's 4D samples are made
+    a band of micro-image rows at a time (:meth:`LightField.data_bands`),
+    each micro-image's series from the same samples.  Where a neighbour's searches run along u or v by whole samples (square
     and unrotated grids; the left/right neighbours of a hexagonal one) the
     four concentric templates share their products (``T S`` is summed once
     per ring of the largest template) and the window sums of ``S`` come from
@@ -406,18 +408,37 @@ def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> np.nd
     >>> similarity_map(lf).shape
     (5, 5, 16, 15)
     """
-    data = lf.data if lf.data.ndim == 5 else lf.data[..., None]
-    if data.dtype != np.float32:
-        data = data.astype(np.float32)
-    weights = _luma_weights(data.shape[-1])
+    weights = np.ascontiguousarray(_luma_weights(lf.channels), np.float64)
     geometry = _kernel_geometry(lf, pov, template_sizes)
+    nbr, rest = geometry[0], geometry[1:]
     valid = geometry[4]   # (R, Q): one series of Q lookups per template and neighbour
     L, K = lf.grid_shape
     out = np.empty((L, K) + valid.shape, np.float32)
-    # the kernel reads any strided 4D view (an aligned grid's view of the raw, uncopied)
-    _similarity.similarity(data, np.ascontiguousarray(weights, np.float64), *geometry,
-                           FLAT_STD ** 2, out, threads.num_threads())
+    # a band of micro-image rows at a time, with the rows above and below that its up and down
+    # neighbours lie in (a resampled grid's samples are never all in memory); the kernel reads
+    # any strided 4D view (an aligned grid's view of the raw, uncopied, comes as one band)
+    for l0, l1, h0, data in lf.data_bands(_BAND_BYTES, halo=1):
+        data = data if data.ndim == 5 else data[..., None]
+        if data.dtype != np.float32:
+            data = data.astype(np.float32)
+        if l0 == 0 and l1 == L:
+            _similarity.similarity(data, weights, nbr, *rest, FLAT_STD ** 2, out,
+                                   threads.num_threads())
+            continue
+        h1 = h0 + data.shape[0]
+        band_nbr = nbr[h0:h1].copy()
+        band_nbr[..., 0] = np.where(band_nbr[..., 0] >= 0, band_nbr[..., 0] - h0, -1)
+        band_nbr[:l0 - h0] = -1            # the halo rows: their own lookups are not made
+        band_nbr[l1 - h0:] = -1
+        band_out = np.empty((h1 - h0, K) + valid.shape, np.float32)
+        _similarity.similarity(data, weights, band_nbr, *rest, FLAT_STD ** 2, band_out,
+                               threads.num_threads())
+        out[l0:l1] = band_out[l0 - h0:l1 - h0]
     return out
+
+
+#: 4D samples resampled at a time for :func:`similarity_map` (a band of micro-image rows)
+_BAND_BYTES = 32 << 20
 
 
 #: the kernel's geometry arguments of the last few grids (a video's frames share one)
