@@ -42,8 +42,16 @@ def test_banded_similarity_and_mean_micro_image_are_those_of_the_whole_view(hex_
     assert np.isfinite(want).any()
     np.testing.assert_array_equal(got, want)
     assert lf.__dict__["_data"] is None                     # ... and none kept
+    # the mean micro-image from the similarity map's pass: not resampled again
+    from holo2d import resample
+    calls = []
+    real = resample.micro_image_samples
+    monkeypatch.setattr(resample, "micro_image_samples", lambda *a: calls.append(1) or real(*a))
     np.testing.assert_array_equal(aperture.mean_micro_image(lf), aperture.mean_micro_image(ref))
-    assert lf.__dict__["_data"] is None
+    assert lf.__dict__["_data"] is None and not calls
+    fresh = api.prepare(hex_scene.raw.copy(), hex_scene.camera)   # no pass yet: one of its own
+    np.testing.assert_array_equal(aperture.mean_micro_image(fresh), aperture.mean_micro_image(ref))
+    assert calls and fresh.__dict__["_data"] is None
 
 
 def test_bands_cover_the_grid_once_with_their_halo_and_the_data_of_the_whole_view(hex_scene):

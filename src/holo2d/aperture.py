@@ -43,17 +43,10 @@ def mean_micro_image(lf: LightField) -> np.ndarray:
     ((10, 10), 0.5)
     """
     # over the micro-images first (float64 sums, a row of micro-images per thread in the
-    # compiled core), then the channels: no full-size luminance copy of the 4D view
-    from holo2d import _resample, threads
-
-    # (a resampled grid's samples a band of rows at a time: never all in memory)
+    # compiled core), then the channels: no full-size luminance copy of the 4D view (a
+    # resampled grid's samples come a band at a time, or from the similarity map's pass)
     L, K = lf.grid_shape
-    V, U = lf.samples
-    C = lf.channels
-    rows = np.empty((L, V, U, C))
-    for l0, l1, _, data in lf.data_bands():
-        data = data if data.ndim == 5 else data[..., None]
-        _resample.row_sums(data, rows[l0:l1], threads.num_threads())
+    rows = lf.row_sums()
     mean = rows.sum(axis=0) / (L * K)
     return mean.mean(axis=-1) if lf.image.ndim == 3 else mean[..., 0]
 

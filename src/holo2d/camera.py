@@ -586,16 +586,52 @@ class LightField:
         if data is not None:
             yield 0, L, 0, data
             return
+        from holo2d import _resample, threads
+        from holo2d.resample import micro_image_samples
+
         ny, nx = self.samples
-        row = K * ny * nx * self.channels * 4
+        C = self.channels
+        row = K * ny * nx * C * 4
         step = max(1, max_bytes // max(1, row) - 2 * halo)
         du, dv = self.sample_offsets()
+        # what the mean micro-image needs of every pass, kept (a few MiB): the next reader of
+        # the samples for it (:meth:`row_sums`) need not resample them again
+        sums = np.empty((L, ny, nx, C))
         for l0 in range(0, L, step):
             l1 = min(L, l0 + step)
             h0, h1 = max(0, l0 - halo), min(L, l1 + halo)
-            from holo2d.resample import micro_image_samples
-            yield l0, l1, h0, micro_image_samples(self.image, self.centres[h0:h1],
-                                                  self.bounds[:, h0:h1], du, dv)
+            band = micro_image_samples(self.image, self.centres[h0:h1], self.bounds[:, h0:h1],
+                                       du, dv)
+            yield l0, l1, h0, band
+            core = band[l0 - h0:l1 - h0]
+            _resample.row_sums(core if core.ndim == 5 else core[..., None], sums[l0:l1],
+                               threads.num_threads())
+        self.__dict__["_row_sums"] = sums
+
+    def row_sums(self) -> np.ndarray:
+        """``(L, n_y, n_x, C)`` float64: ``sum_k data[l, k]`` of every row of micro-images.
+
+        The sums of the compiled core (``holo2d._resample.row_sums``, ``k`` in
+        order), from the samples of the last pass of :meth:`data_bands` over
+        the grid when there was one (a resampled grid is not resampled again).
+        """
+        sums = self.__dict__.get("_row_sums")
+        if sums is not None:
+            return sums
+        data = self.__dict__["_data"]
+        if data is None:
+            for _ in self.data_bands():       # the pass keeps them
+                pass
+            return self.__dict__["_row_sums"]
+        from holo2d import _resample, threads
+
+        L, K = self.grid_shape
+        V, U = self.samples
+        sums = np.empty((L, V, U, self.channels))
+        _resample.row_sums(data if data.ndim == 5 else data[..., None], sums,
+                           threads.num_threads())
+        self.__dict__["_row_sums"] = sums
+        return sums
 
     @property
     def extent(self) -> tuple[float, float, float, float]:
