@@ -15,7 +15,32 @@ the machine weighs on both alike.
 The scenes are made with ``holo2d synth`` into ``--data`` (default
 /tmp/holo2d-bench-commands) on first use: hexagonal grids of circular
 micro-images (``--aperture 0.95``) as the issue asks, and the square pitch-75
-raw of the real-size case.
+raw of the real-size case.  ``--data`` may point at a folder of scenes made
+before with the same synth arguments (``small/``, ``big/``).
+
+Measured (2 cores, shared with other jobs: load average 8-9, so the absolute
+times are 2-3x an idle machine's; the ratios are of alternated runs)::
+
+    python benchmarks/bench_commands.py --baseline-src /tmp/base/src --repeat 5 \
+        --cases small,big --data /tmp/scenes
+
+    case   what                                       wall, baseline/current   CPU ratio    peak GiB
+    small  1296 x 864 hex, --camera                   0.89x and 1.08x (2 runs)  0.96x, 1.02x  0.08 -> 0.07
+    big    6000 x 3996 hex, --camera, --height 3996   1.05x and 1.05x           1.05x, 0.96x  0.90 -> 0.64
+
+    (the second run's absolute figures: small 0.95 -> 1.07 s wall, 0.46 -> 0.48 s CPU;
+    big 11.4 -> 10.8 s wall, 4.48 -> 4.26 s CPU)
+
+The memory comes from the 4D samples of a hexagonal grid made a band of
+micro-image rows at a time (:meth:`holo2d.camera.LightField.data_bands`)
+instead of a whole 0.27 GiB copy; what is left at the peak (in the blending
+kernel) is the float32 raw (0.27 GiB), the float32 output (0.27 GiB) and
+0.05 GiB of interpreter and libraries: a 0.55 GiB peak needs the output
+rendered and quantised in bands (the kernel's ``rows=``) by the method
+itself.  The output bytes are the same as before (sha256, both cases).  On
+the small case no change shows through the load (the decode now overlaps
+the imports; tempfile, json, concurrent.futures and shutil are no longer
+imported).
 """
 from __future__ import annotations
 
