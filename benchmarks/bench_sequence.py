@@ -24,6 +24,13 @@ frame size of thesis Table 5.6), the textured slanted surface of
   time on all threads, no writer thread): the baseline for
   :func:`holo2d.sequence.extract_sequence`'s pipelining (a reader one frame
   ahead, two frames rendering at once on half the threads each, a writer).
+
+Measured with ``--frames 12 --repeat 2`` on 2 cores shared with other jobs
+(load average 8-9, so about 5x an idle machine's times): steady 0.46 and
+0.48 s/frame pipelined, serial loop 0.56 s/frame at 0.22 s of CPU a frame;
+same bytes.  A warm frame on one thread (min of 7, same load): decode 22 ms,
+similarity map 21 ms, blending kernel about 80 ms, PNG encode 25 ms of CPU:
+the kernel is what 0.05 s/frame on two cores has to cut.
 """
 from __future__ import annotations
 
