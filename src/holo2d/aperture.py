@@ -43,15 +43,12 @@ def mean_micro_image(lf: LightField) -> np.ndarray:
     ((10, 10), 0.5)
     """
     # over the micro-images first (float64 sums, a row of micro-images per thread in the
-    # compiled core), then the channels: no full-size luminance copy of the 4D view
-    from holo2d import _resample, threads
-
-    data = lf.data if lf.data.ndim == 5 else lf.data[..., None]
-    L, K, V, U, C = data.shape
-    rows = np.empty((L, V, U, C))
-    _resample.row_sums(data, rows, threads.num_threads())
+    # compiled core), then the channels: no full-size luminance copy of the 4D view (a
+    # resampled grid's samples come a band at a time, or from the similarity map's pass)
+    L, K = lf.grid_shape
+    rows = lf.row_sums()
     mean = rows.sum(axis=0) / (L * K)
-    return mean.mean(axis=-1) if lf.data.ndim == 5 else mean[..., 0]
+    return mean.mean(axis=-1) if lf.image.ndim == 3 else mean[..., 0]
 
 
 def radial_profile(image: np.ndarray, step: float = GAIN_STEP) -> np.ndarray:

@@ -390,6 +390,30 @@ class Camera:
         return cls.from_dict(d)
 
 
+class _Samples:
+    """:attr:`LightField.data`: the 4D samples, resampled from the image on first use.
+
+    A light field made with ``data=None`` resamples its micro-images only when
+    something reads :attr:`LightField.data` (then keeps them); the default
+    method reads them band by band instead (:meth:`LightField.data_bands`), so
+    that a 6000 x 3996 raw never holds its 0.27 GiB of 4D samples beside the
+    image and the output.  Read by the dataclass as a field without a default.
+    """
+
+    def __get__(self, lf, owner=None):
+        if lf is None:
+            raise AttributeError("data")   # for dataclasses: the field has no default
+        data = lf.__dict__["_data"]
+        if data is None:
+            du, dv = lf.sample_offsets()
+            data = lf.sample(du, dv)
+            lf.__dict__["_data"] = data
+        return data
+
+    def __set__(self, lf, value):
+        lf.__dict__["_data"] = value
+
+
 @dataclass(frozen=True)
 class LightField:
     """The 4D view of a pre-processed holoscopic image.
@@ -397,7 +421,10 @@ class LightField:
     Attributes
     ----------
     data : (L, K, n_y, n_x[, C]) float32 array
-        ``data[l, k, v, u]``: sample (u, v) of micro-image (k, l).
+        ``data[l, k, v, u]``: sample (u, v) of micro-image (k, l).  On a grid
+        not aligned with the pixels it is resampled from ``image`` when first
+        read (:class:`_Samples`); :meth:`data_bands` gives it a band of
+        micro-image rows at a time without keeping it.
     centres : (L, K, 2) float64 array
         Continuous (x, y) centre of each micro-image in the pre-processed image.
     camera : Camera
@@ -412,7 +439,7 @@ class LightField:
         each micro-image's pitch cell; sampling never reads outside them.
     """
 
-    data: np.ndarray
+    data: np.ndarray = _Samples()
     centres: np.ndarray
     camera: Camera
     shape: tuple
@@ -422,16 +449,82 @@ class LightField:
     @property
     def grid_shape(self) -> tuple[int, int]:
         """``(L, K)``: rows and columns of complete micro-images."""
-        return self.data.shape[0], self.data.shape[1]
+        return self.centres.shape[0], self.centres.shape[1]
 
     @property
     def samples(self) -> tuple[int, int]:
         """``(n_y, n_x)``: samples per micro-image."""
-        return self.data.shape[2], self.data.shape[3]
+        data = self.__dict__["_data"]
+        return self.camera.samples if data is None else (data.shape[2], data.shape[3])
 
     @property
     def channels(self) -> int:
-        return 1 if self.data.ndim == 4 else self.data.shape[4]
+        data = self.__dict__["_data"]
+        if data is None:
+            return 1 if self.image.ndim == 2 else self.image.shape[2]
+        return 1 if data.ndim == 4 else data.shape[4]
+
+    def data_bands(self, max_bytes: int = 32 << 20, halo: int = 0):
+        """The 4D samples a band of micro-image rows at a time, none of them kept.
+
+        Yields ``(l0, l1, h0, data)``: ``data`` holds rows ``h0 <= l < h0 +
+        len(data)`` of :attr:`data` (the same numbers), which take in rows ``l0 <=
+        l < l1`` and ``halo`` rows on either side (within the grid); the ``l0 ..
+        l1`` cover the grid once, in order.  Samples already made (an aligned
+        grid's view of the image, or a :attr:`data` that was read) come whole, as
+        one band; else each band is resampled (about ``max_bytes`` of samples).
+        """
+        L, K = self.grid_shape
+        data = self.__dict__["_data"]
+        if data is not None:
+            yield 0, L, 0, data
+            return
+        from holo2d import _resample, threads
+        from holo2d.resample import micro_image_samples
+
+        ny, nx = self.samples
+        C = self.channels
+        row = K * ny * nx * C * 4
+        step = max(1, max_bytes // max(1, row) - 2 * halo)
+        du, dv = self.sample_offsets()
+        # what the mean micro-image needs of every pass, kept (a few MiB): the next reader of
+        # the samples for it (:meth:`row_sums`) need not resample them again
+        sums = np.empty((L, ny, nx, C))
+        for l0 in range(0, L, step):
+            l1 = min(L, l0 + step)
+            h0, h1 = max(0, l0 - halo), min(L, l1 + halo)
+            band = micro_image_samples(self.image, self.centres[h0:h1], self.bounds[:, h0:h1],
+                                       du, dv)
+            yield l0, l1, h0, band
+            core = band[l0 - h0:l1 - h0]
+            _resample.row_sums(core if core.ndim == 5 else core[..., None], sums[l0:l1],
+                               threads.num_threads())
+        self.__dict__["_row_sums"] = sums
+
+    def row_sums(self) -> np.ndarray:
+        """``(L, n_y, n_x, C)`` float64: ``sum_k data[l, k]`` of every row of micro-images.
+
+        The sums of the compiled core (``holo2d._resample.row_sums``, ``k`` in
+        order), from the samples of the last pass of :meth:`data_bands` over
+        the grid when there was one (a resampled grid is not resampled again).
+        """
+        sums = self.__dict__.get("_row_sums")
+        if sums is not None:
+            return sums
+        data = self.__dict__["_data"]
+        if data is None:
+            for _ in self.data_bands():       # the pass keeps them
+                pass
+            return self.__dict__["_row_sums"]
+        from holo2d import _resample, threads
+
+        L, K = self.grid_shape
+        V, U = self.samples
+        sums = np.empty((L, V, U, self.channels))
+        _resample.row_sums(data if data.ndim == 5 else data[..., None], sums,
+                           threads.num_threads())
+        self.__dict__["_row_sums"] = sums
+        return sums
 
     @property
     def extent(self) -> tuple[float, float, float, float]:
@@ -540,7 +633,9 @@ def light_field(image: np.ndarray, camera: Camera) -> LightField:
     -------
     LightField
         A zero-copy view where :meth:`Camera.is_aligned`, else a bilinear
-        resampling of each micro-image at unit spacing around its centre.
+        resampling of each micro-image at unit spacing around its centre,
+        made when ``data`` is first read (or a band at a time,
+        :meth:`LightField.data_bands`).
 
     Examples
     --------
@@ -557,13 +652,12 @@ def light_field(image: np.ndarray, camera: Camera) -> LightField:
     centres = camera.centres((h, w))
     bounds = cell_bounds(centres, camera, (h, w))
     ny, nx = camera.samples
-    lf = LightField(data=np.empty((L, K, 0, 0)), centres=centres, camera=camera,
-                    shape=(h, w), image=image, bounds=bounds)
+    lf = LightField(data=None, centres=centres, camera=camera, shape=(h, w), image=image,
+                    bounds=bounds)
     if camera.is_aligned():
         x0 = int(round(centres[0, 0, 0] - nx / 2))
         y0 = int(round(centres[0, 0, 1] - ny / 2))
         block = image[y0:y0 + L * ny, x0:x0 + K * nx]
         data = block.reshape((L, ny, K, nx) + image.shape[2:]).swapaxes(1, 2)
-    else:
-        data = lf.sample(np.arange(nx) - (nx - 1) / 2, np.arange(ny) - (ny - 1) / 2)
-    return dataclasses.replace(lf, data=data)
+        return dataclasses.replace(lf, data=data)
+    return lf   # resampled when first read (:attr:`LightField.data`, :meth:`LightField.data_bands`)

@@ -192,7 +192,8 @@ def extract_file(raw, out, *, method=None, optics="auto", camera=None, pitch=Non
     out : str or Path
         The output image; for a video or sequence, a folder or a video file.
     read_ahead : callable, optional
-        Returns the raw file's bytes when they were read beforehand (or None).
+        Returns ``(image, data)`` when the raw was read ahead: its decoded
+        float32 image, else its file's bytes, else ``(None, None)``.
     on_output : callable, optional
         Called with each output's path once it is written.
 
@@ -275,7 +276,10 @@ def extract_file(raw, out, *, method=None, optics="auto", camera=None, pitch=Non
     outputs = _single_outputs(raw, out, api.view_povs(stereo, grid_views, view_step, pov_xy),
                               patches, side_by_side, anaglyph, patch_map, overwrite)
     from holo2d.io import read_image
-    image = read_image(raw, data=None if read_ahead is None else read_ahead())
+    image, data = (None, None) if read_ahead is None else read_ahead()
+    if image is None:
+        image = read_image(raw, data=data)
+    del data
     cam = _camera(opts)
     gain = _gain(image, exposure)
     lf = api.prepare(image, cam, owned=True)  # read's own float image: no copy
