@@ -1,16 +1,16 @@
-"""Rebuild the trained metric models of holo2d.metrics (issue 19) from synthetic scenes.
+"""Rebuild the retrained NIQE and BRISQUE models of holo2d.metrics from synthetic scenes.
 
-Three models are fitted on the same synthetic training set and shipped in
-``src/holo2d/metrics/data/``:
+Two models are fitted on one synthetic training set and shipped in
+``src/holo2d/metrics/data/`` (thesis §7.2.2's other two remedies, with the
+published feature pipelines unchanged):
 
-* ``hiq_model.npz``: the extraction-quality index :func:`holo2d.metrics.hiq`
-  (gradient-boosted trees fitted, within scenes, to SSIM against the ground
-  truth on the features of :func:`holo2d.metrics.hiq_features`);
 * ``niqe_synthetic.npz``: NIQE's pristine multivariate Gaussian fitted on the
   ground-truth all-in-focus images (:func:`holo2d.metrics.train_niqe`);
 * ``brisque_synthetic_model`` / ``brisque_synthetic_range``: BRISQUE's
   epsilon-SVR (libsvm text format) fitted to ``100 (1 - SSIM)`` of the
-  extractions (:func:`holo2d.metrics.train_brisque`).
+  extractions.
+
+(``hiq`` has its own tool and training set: ``tools/train_hiq.py``.)
 
 The training set is ``hiq_scenes.json`` (same folder): every scene, seed,
 camera and rendering option, derived from one master seed by
@@ -23,19 +23,14 @@ and quantised to 8 bits, as the study writes its outputs.
 Stages (each caches its results under ``--cache``, default
 ``/tmp/holo2d-hiq``, so reruns only redo what is missing)::
 
-    nice -n 10 python tools/train_hiq.py render          # scenes -> cache/renders/*.npz
-    nice -n 10 python tools/train_hiq.py features        # -> cache/features.npz
-    nice -n 10 python tools/train_hiq.py fit --write     # CV report + shipped hiq model
-    nice -n 10 python tools/train_hiq.py all --write     # the three in turn
+    nice -n 10 python tools/train_retrained_iqa.py render     # scenes -> cache/renders/*.npz
+    nice -n 10 python tools/train_retrained_iqa.py features   # -> cache/features/
+    nice -n 10 python tools/train_retrained_iqa.py fit --write-retrained
 
-(``--write-retrained`` writes the retrained NIQE and BRISQUE models too;
-``--seed`` sets the boosting's seed, ``--hiq-only`` cross-validates hiq alone.)
-
-``fit`` cross-validates by scene (``--folds`` groups of whole scenes: a
-scene's renders are never scored by a model trained on it) and prints, per
-held-out scene, the Spearman correlation of every metric with SSIM; with
-``--report FILE.json`` it writes those numbers (docs/metrics.md quotes them),
-with ``--plot FILE.png`` the metric-vs-SSIM figure.
+``fit`` cross-validates by scene (``--folds`` groups of whole scenes) and
+prints, per held-out scene, the Spearman correlation of every metric with
+SSIM; ``--report FILE.json`` writes those numbers, ``--plot FILE.png`` the
+metric-vs-SSIM figure.
 """
 from __future__ import annotations
 
@@ -250,9 +245,7 @@ def _scene_metrics(path, start=0) -> dict:
 
 
 def stage_features(args) -> None:
-    """Every render's hiq features (recomputed when the features change) and metrics."""
-    hiq_module = importlib.import_module("holo2d.metrics.hiq")
-    version = f"v{hiq_module.FEATURE_VERSION}"
+    """Every render's metrics and NIQE/BRISQUE features (cached)."""
     out = Path(args.cache) / "features"
     out.mkdir(parents=True, exist_ok=True)
     paths = sorted((Path(args.cache) / "renders").glob("s*.npz"))
@@ -260,7 +253,6 @@ def stage_features(args) -> None:
         if path.name.endswith(".tmp.npz"):
             continue
         mpath = out / f"{path.stem}.metrics.npz"
-        fpath = out / f"{path.stem}.hiq-{version}.npz"
         t0 = time.perf_counter()
         n = len(np.load(path)["tags"])
         old = dict(np.load(mpath)) if mpath.exists() else None
@@ -272,35 +264,23 @@ def stage_features(args) -> None:
             tmp = mpath.with_suffix(".tmp.npz")
             np.savez(tmp, **data)
             os.replace(tmp, mpath)
-        feats = np.load(fpath)["features"] if fpath.exists() else np.zeros((0, 0))
-        if len(feats) < n:
-            d = np.load(path)
-            new = [hiq_module.hiq_features(img) for img in d["images"][len(feats):]]
-            feats = np.vstack([feats, np.stack(new)]) if len(feats) else np.stack(new)
-            tmp = fpath.with_suffix(".tmp.npz")
-            np.savez(tmp, features=feats)
-            os.replace(tmp, fpath)
         print(f"{path.stem}: {time.perf_counter() - t0:.1f} s", flush=True)
 
 
 def load_dataset(cache) -> dict:
     """All scenes' features, metrics and labels (the cached results of the first two stages)."""
-    hiq_module = importlib.import_module("holo2d.metrics.hiq")
-    version = f"v{hiq_module.FEATURE_VERSION}"
-    cols = {k: [] for k in ("features", "scene", "tag", "method", "ssim", "psnr", "niqe",
+    cols = {k: [] for k in ("scene", "tag", "method", "ssim", "psnr", "niqe",
                             "brisque", "aqi", "seam", "bfeat", "nfeat")}
     gts = []
     for path in sorted((Path(cache) / "renders").glob("s*.npz")):
         if path.name.endswith(".tmp.npz"):
             continue
-        fpath = Path(cache) / "features" / f"{path.stem}.hiq-{version}.npz"
         mpath = Path(cache) / "features" / f"{path.stem}.metrics.npz"
-        if not (fpath.exists() and mpath.exists()):
+        if not mpath.exists():
             continue
-        d, f, m = np.load(path), np.load(fpath), np.load(mpath)
+        d, m = np.load(path), np.load(mpath)
         # renders added since the features were computed are left out until they are
-        n = min(len(d["tags"]), len(f["features"]), len(m["ssim"]))
-        cols["features"].append(f["features"][:n])
+        n = min(len(d["tags"]), len(m["ssim"]))
         cols["scene"] += [path.stem] * n
         cols["tag"] += [str(t) for t in d["tags"][:n]]
         cols["method"] += [str(t).split("-")[0] for t in d["tags"][:n]]
@@ -309,7 +289,7 @@ def load_dataset(cache) -> dict:
         cols["nfeat"] += list(m["nfeat"][:n])
         gts.append({"scene": path.stem, "niqe_feats": m["gt_niqe_feats"],
                     "sharpness": m["gt_niqe_sharpness"], "bfeat": m["gt_bfeat"]})
-    out = {k: (np.concatenate(v) if k in ("features", "ssim", "psnr", "niqe", "brisque", "aqi",
+    out = {k: (np.concatenate(v) if k in ("ssim", "psnr", "niqe", "brisque", "aqi",
                                           "seam", "bfeat") else np.array(v))
            for k, v in cols.items() if k != "nfeat"}
     out["nfeat"] = cols["nfeat"]
@@ -318,137 +298,6 @@ def load_dataset(cache) -> dict:
 
 
 # --------------------------------------------------------------------------- models
-
-N_TREES = 500
-LEARNING_RATE = 0.05
-DEPTH = 3
-N_BINS = 32
-#: the smallest leaves tried; the inner cross-validation (:func:`choose_min_leaf`) picks one
-MIN_LEAVES = (8, 16)
-SUBSAMPLE = 0.7
-#: boosted models averaged (each on its own random subsamples): the held-out
-#: per-scene figures of one model move by a few hundredths with its seed
-N_MEMBERS = 3
-
-
-def _demean(a, groups):
-    out = np.array(a, np.float64, copy=True)
-    for g in groups:
-        out[g] -= out[g].mean(axis=0)
-    return out
-
-
-def scene_target(y, groups):
-    """SSIM centred and scaled to unit standard deviation within each scene.
-
-    The per-scene Spearman correlation that the model is judged by weighs
-    every scene alike, however far apart its renders' SSIMs lie; boosting on
-    raw SSIM differences would let the scenes with a wide SSIM spread decide
-    the trees and leave those with a narrow one (a few hundredths between
-    good and bad extractions) to chance.  ``(y - mean_s y) / (std_s y + 0.001)``.
-    """
-    out = _demean(y, groups)
-    for g in groups:
-        out[g] /= out[g].std() + 1e-3
-    return out
-
-
-def _fit_tree(bins, edges, r, depth, min_leaf):
-    """One least-squares regression tree on binned features (histogram splits).
-
-    Returns the node arrays ``feature, threshold, left, right, value`` (a leaf
-    has feature -1 and points to itself; go left where ``x < threshold``).
-    """
-    n, d = bins.shape
-    feature, threshold, left, right, value = [], [], [], [], []
-
-    def leaf(idx):
-        feature.append(-1), threshold.append(0.0), value.append(float(r[idx].mean()))
-        left.append(len(feature) - 1), right.append(len(feature) - 1)
-        return len(feature) - 1
-
-    def build(idx, level):
-        if level == depth or len(idx) < 2 * min_leaf:
-            return leaf(idx)
-        rb, bi = r[idx], bins[idx]
-        flat = (np.arange(d)[None, :] * N_BINS + bi).ravel()
-        s_ = np.bincount(flat, np.repeat(rb, d), d * N_BINS).reshape(d, N_BINS)
-        c_ = np.bincount(flat, None, d * N_BINS).reshape(d, N_BINS)
-        cs, cc = np.cumsum(s_, 1)[:, :-1], np.cumsum(c_, 1)[:, :-1]
-        ok = (cc >= min_leaf) & (len(rb) - cc >= min_leaf)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            gain = np.where(ok, cs ** 2 / cc + (rb.sum() - cs) ** 2 / (len(rb) - cc), -np.inf)
-        j, b = np.unravel_index(np.argmax(gain), gain.shape)
-        if not np.isfinite(gain[j, b]):
-            return leaf(idx)
-        me = len(feature)
-        feature.append(int(j)), threshold.append(float(edges[j, b])), value.append(0.0)
-        left.append(-1), right.append(-1)
-        left[me] = build(idx[bi[:, j] <= b], level + 1)
-        right[me] = build(idx[bi[:, j] > b], level + 1)
-        return me
-
-    build(np.arange(n), 0)
-    return feature, threshold, left, right, value
-
-
-def boost(x, y, scenes, depth, min_leaf, n_trees=N_TREES, seed=MASTER_SEED) -> dict:
-    """Gradient-boosted regression trees fitted within scenes (the node arrays, unscaled).
-
-    Boosting on the within-scene residuals ``t - (F - mean_s F)``, ``t`` the
-    SSIM standardised within each scene (:func:`scene_target`; fixed effects
-    per scene: what the extractions of one scene share does not enter, the
-    model learns how they differ, every scene weighing alike), trees of
-    ``depth`` with leaves of at least ``min_leaf`` renders on features binned
-    at their quantiles, each on a random 70 % of the renders.
-    """
-    from holo2d.metrics.hiq import predict_trees
-
-    edges = np.quantile(x, np.linspace(0, 1, N_BINS + 1)[1:-1], axis=0).T
-    bins = np.stack([np.searchsorted(edges[j], x[:, j], side="left") for j in
-                     range(x.shape[1])], axis=1)
-    # x < edges[j, b]  <=>  searchsorted(edges[j], x, 'left') <= b
-    groups = [np.flatnonzero(scenes == s) for s in np.unique(scenes)]
-    yd = scene_target(y, groups)
-    f = np.zeros(len(y))
-    rng = np.random.default_rng(seed)
-    width = 2 ** (depth + 1) - 1
-    arrays = {k: np.zeros((n_trees, width), t) for k, t in
-              (("feature", np.int64), ("threshold", np.float64), ("left", np.int64),
-               ("right", np.int64), ("value", np.float64))}
-    for t in range(n_trees):
-        r = yd - _demean(f, groups)
-        sub = rng.random(len(y)) < SUBSAMPLE
-        tree = _fit_tree(bins[sub], edges, r[sub], depth, min_leaf)
-        for k, v in zip(("feature", "threshold", "left", "right", "value"), tree):
-            arrays[k][t, :len(v)] = v
-        one = {k: a[t:t + 1] for k, a in arrays.items()}
-        f += LEARNING_RATE * predict_trees(x, {**one, "rate": 1.0, "depth": depth})
-    return {**arrays, "rate": np.float64(LEARNING_RATE), "depth": np.int64(depth)}
-
-
-def fit_model(x, y, scenes, depth=DEPTH, min_leaf=MIN_LEAVES[0], n_trees=N_TREES,
-              seed=MASTER_SEED, members=N_MEMBERS) -> dict:
-    """The hiq model: ``members`` boosted models (:func:`boost`) averaged, scaled to SSIM.
-
-    Member ``i`` boosts with seed ``1000 seed + i``; their trees are stored
-    together with the learning rate divided by ``members``, so that the sum
-    of all trees is the members' mean ``F``.  Then ``hiq = gain F +
-    intercept``, the least-squares fit of SSIM over all renders.
-    """
-    from holo2d.metrics.hiq import predict_trees
-
-    parts = [boost(x, y, scenes, depth, min_leaf, n_trees, 1000 * seed + i)
-             for i in range(members)]
-    model = {k: np.concatenate([p[k] for p in parts]) for k in
-             ("feature", "threshold", "left", "right", "value")}
-    model.update(rate=np.float64(LEARNING_RATE / members), depth=np.int64(depth))
-    raw = predict_trees(x, model)
-    gain, intercept = np.polyfit(raw, y, 1)
-    if gain <= 0:                      # never flip the within-scene order
-        gain, intercept = 1.0, float(y.mean() - raw.mean())
-    return {**model, "gain": np.float64(gain), "intercept": np.float64(intercept)}
-
 
 def folds_of(scenes, k, seed=MASTER_SEED):
     """Scene ids split into ``k`` folds (whole scenes, shuffled by ``seed``)."""
@@ -463,35 +312,6 @@ def spearman(a, b) -> float:
     if ok.sum() < 3:
         return float("nan")
     return float(spearmanr(a[ok], b[ok]).statistic)
-
-
-def compact(model) -> dict:
-    """The model with node indices as int16 (a tree has at most 2^(depth+1) - 1 nodes)."""
-    return {k: (v.astype(np.int16) if k in ("feature", "left", "right") else v)
-            for k, v in model.items()}
-
-
-def choose_min_leaf(x, y, scenes, seed=MASTER_SEED, k=4) -> int:
-    """The leaf size (of :data:`MIN_LEAVES`) with the best mean per-scene Spearman.
-
-    An inner cross-validation by scene on the training scenes only (``k``
-    folds, shuffled by ``MASTER_SEED + 1``), so that the held-out scenes of
-    :func:`cross_validate` never decide it.
-    """
-    from holo2d.metrics.hiq import predict
-
-    best, best_leaf = -np.inf, MIN_LEAVES[0]
-    folds = folds_of(scenes, k, seed=MASTER_SEED + 1)
-    for leaf in MIN_LEAVES:
-        rs = []
-        for held in folds:
-            te = np.isin(scenes, list(held))
-            p = predict(x[te], fit_model(x[~te], y[~te], scenes[~te], min_leaf=leaf, seed=seed))
-            rs += [spearman(p[scenes[te] == sc], y[te][scenes[te] == sc]) for sc in held]
-        r = float(np.nanmean(rs))
-        if r > best:
-            best, best_leaf = r, leaf
-    return best_leaf
 
 
 def svr_fit(x, y, c=100.0, eps=2.0, gamma=0.05):
@@ -573,7 +393,7 @@ def niqe_score(feats, mu, cov):
 # --------------------------------------------------------------------------- fit stage
 
 #: metric -> +1 where higher is better, -1 where lower is
-DIRECTION = {"hiq": 1, "niqe": -1, "brisque": -1, "aqi": 1, "seam": -1,
+DIRECTION = {"niqe": -1, "brisque": -1, "aqi": 1, "seam": -1,
              "niqe_synthetic": -1, "brisque_synthetic": -1}
 
 
@@ -589,40 +409,23 @@ def predict_brisque(model, fmin, fmax, bfeat):
     return np.exp(-model["gamma"] * d2) @ model["coef"] - model["rho"]
 
 
-def cross_validate(d, k, seed=MASTER_SEED, retrained=True):
-    """Held-out scores of the trained metrics: every scene rated by models not trained on it.
-
-    hiq's leaf size is chosen in each fold by an inner cross-validation on
-    that fold's training scenes (:func:`choose_min_leaf`); ``seed`` is the
-    boosting's; ``retrained=False`` leaves the retrained NIQE and BRISQUE out
-    (NaN).
-    """
-    from holo2d.metrics.hiq import predict
-
+def cross_validate(d, k):
+    """Held-out scores of the retrained models: every scene rated by models not trained on it."""
     n = len(d["ssim"])
-    held = {key: np.full(n, np.nan) for key in ("hiq", "niqe_synthetic", "brisque_synthetic")}
-    fold_of, leaves = {}, {}
+    held = {key: np.full(n, np.nan) for key in ("niqe_synthetic", "brisque_synthetic")}
+    fold_of = {}
     for i, test in enumerate(folds_of(d["scene"], k)):
         te = np.isin(d["scene"], list(test))
         tr = ~te
-        leaf = choose_min_leaf(d["features"][tr], d["ssim"][tr], d["scene"][tr], seed)
-        model = fit_model(d["features"][tr], d["ssim"][tr], d["scene"][tr], min_leaf=leaf,
-                          seed=seed)
-        held["hiq"][te] = predict(d["features"][te], model)
         for sc in test:
             fold_of[sc] = i
-        leaves[i] = leaf
-        if not retrained:
-            print(f"fold {i}: {len(test)} scenes, min leaf {leaf}", flush=True)
-            continue
         mu, cov = niqe_fit([g for g in d["gt"] if g["scene"] not in test])
         held["niqe_synthetic"][te] = [niqe_score(d["nfeat"][j], mu, cov)
                                       for j in np.flatnonzero(te)]
         svr, fmin, fmax = fit_brisque(d["bfeat"][tr], d["ssim"][tr])
         held["brisque_synthetic"][te] = predict_brisque(svr, fmin, fmax, d["bfeat"][te])
-        print(f"fold {i}: {len(test)} scenes, min leaf {leaf}, {len(svr['coef'])} SVs",
-              flush=True)
-    return held, fold_of, leaves
+        print(f"fold {i}: {len(test)} scenes, {len(svr['coef'])} SVs", flush=True)
+    return held, fold_of
 
 
 def per_scene(d, scores):
@@ -649,8 +452,8 @@ def plot(d, scores, path):
         ax.scatter(d["ssim"], scores[key], s=4, alpha=0.5)
         ax.set_xlabel("SSIM against ground truth")
         ax.set_ylabel(key + (" (lower better)" if DIRECTION[key] < 0 else ""))
-        ax.set_title(key + (" (held out)" if key in ("hiq", "niqe_synthetic",
-                                                      "brisque_synthetic") else ""))
+        ax.set_title(key + (" (held out)" if key in ("niqe_synthetic", "brisque_synthetic")
+                            else ""))
         if key == "aqi":
             ax.set_yscale("log")
     for ax in axes.ravel()[len(keys):]:
@@ -661,9 +464,9 @@ def plot(d, scores, path):
 def stage_fit(args) -> None:
     d = load_dataset(args.cache)
     n_sc = len(set(d["scene"]))
-    print(f"{len(d['ssim'])} renders of {n_sc} scenes, {d['features'].shape[1]} features")
-    held, fold_of, leaves = cross_validate(d, args.folds, args.seed, not args.hiq_only)
-    scores = {"hiq": held["hiq"], "niqe": d["niqe"], "brisque": d["brisque"], "aqi": d["aqi"],
+    print(f"{len(d['ssim'])} renders of {n_sc} scenes")
+    held, fold_of = cross_validate(d, args.folds)
+    scores = {"niqe": d["niqe"], "brisque": d["brisque"], "aqi": d["aqi"],
               "seam": d["seam"], "niqe_synthetic": held["niqe_synthetic"],
               "brisque_synthetic": held["brisque_synthetic"]}
     rs = per_scene(d, scores)
@@ -675,23 +478,12 @@ def stage_fit(args) -> None:
                         "min": float(np.nanmin(v)), "below_0.6": int(np.sum(v < 0.6))}
         print(f"{key:18s} {summary[key]['mean']:6.3f} {summary[key]['median']:6.3f} "
               f"{summary[key]['min']:6.3f} {summary[key]['below_0.6']:5d}")
-    worst = sorted(rs["hiq"].items(), key=lambda t: t[1])[:5]
-    print("worst hiq scenes:", ", ".join(f"{a} {b:.2f}" for a, b in worst))
     if args.report:
         Path(args.report).write_text(json.dumps(
             {"renders": len(d["ssim"]), "scenes": n_sc, "folds": args.folds,
-             "seed": args.seed, "min_leaf_of_fold": leaves,
              "summary": summary, "per_scene": rs, "fold_of": fold_of}, indent=1) + "\n")
     if args.plot:
         plot(d, scores, args.plot)
-    if args.write:
-        leaf = choose_min_leaf(d["features"], d["ssim"], d["scene"], args.seed)
-        model = fit_model(d["features"], d["ssim"], d["scene"], min_leaf=leaf, seed=args.seed)
-        from holo2d.metrics.hiq import FEATURE_NAMES
-        np.savez_compressed(DATA / "hiq_model.npz", names=np.array(FEATURE_NAMES),
-                            **compact(model))
-        print(f"wrote hiq_model.npz ({N_MEMBERS} x {N_TREES} trees of depth {DEPTH}, "
-              f"min leaf {leaf} by an inner CV on all scenes)")
     if args.write_retrained:
         mu, cov = niqe_fit(d["gt"])
         np.savez(DATA / "niqe_synthetic.npz", mu_pris_param=mu, cov_pris_param=cov)
@@ -710,12 +502,8 @@ def main(argv=None) -> int:
     p.add_argument("--reverse", action="store_true",
                    help="features: take the scenes last first (a second process meets the first)")
     p.add_argument("--folds", type=int, default=5)
-    p.add_argument("--write", action="store_true", help="write the shipped hiq model")
     p.add_argument("--write-retrained", action="store_true",
                    help="write the shipped retrained NIQE and BRISQUE models")
-    p.add_argument("--seed", type=int, default=MASTER_SEED, help="the boosting's seed")
-    p.add_argument("--hiq-only", action="store_true",
-                   help="fit: cross-validate hiq only (no retrained NIQE/BRISQUE)")
     p.add_argument("--report", help="write the cross-validation figures as JSON")
     p.add_argument("--plot", help="write the metric-vs-SSIM plot (PNG)")
     args = p.parse_args(argv)

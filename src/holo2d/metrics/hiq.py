@@ -404,9 +404,13 @@ def predict(features: np.ndarray, model: dict) -> np.ndarray:
     """The model's SSIM estimate of feature rows ``(n, d)`` (or one row ``(d,)``).
 
     ``hiq = gain F + intercept`` with ``F`` the boosted trees' sum
-    (:func:`predict_trees`).
+    (:func:`predict_trees`) over the model's feature ``columns`` (all
+    features when it has none).
     """
-    out = float(model["gain"]) * predict_trees(features, model) + float(model["intercept"])
+    x = np.atleast_2d(np.asarray(features, np.float64))
+    if "columns" in model:
+        x = x[:, np.asarray(model["columns"], np.int64)]
+    out = float(model["gain"]) * predict_trees(x, model) + float(model["intercept"])
     return out if np.ndim(features) > 1 else out[0]
 
 
