@@ -26,6 +26,32 @@ them out, and only ``final`` (run once, for the shipped model) rates them.
 Development figures are leave-one-source-out and leave-one-camera-family-out
 folds on the remaining scenes (scikit-learn's ``LeaveOneGroupOut``).  The real
 capture georgiev_253a is a check only (docs/metrics.md), never training data.
+
+Stages (cached under ``--cache``, default ``/tmp/holo2d-hiq-diverse``; a
+rerun redoes only what is missing)::
+
+    nice -n 10 python tools/train_hiq.py all --write --report src/holo2d/metrics/data/hiq_cv.json
+
+runs, in turn:
+
+``data``
+    renders every scene of :func:`scene_list` (:func:`render_scene`: the raw,
+    11 extractions, the ground truth) and computes the hiq features, SSIM and
+    NIQE of every render (``--parts N --part i`` for parallel processes);
+``reproject``
+    the raw-referenced score of every render
+    (:func:`holo2d.metrics.reprojection_score`);
+``fit``
+    the development folds (leave one source out, leave one camera family
+    out; ``--variants`` compares the feature sets);
+``final``
+    fits the shipped model on every development scene, rates the final set
+    once and, with ``--write``, writes ``src/holo2d/metrics/data/hiq_model.npz``;
+``check``
+    rates georgiev_253a's outputs at 1080 lines.
+
+scikit-learn fits the model (:func:`fit_hgb`); the trees are exported to
+NumPy node arrays (:func:`export_trees`) so that ``hiq`` predicts without it.
 """
 from __future__ import annotations
 
@@ -750,7 +776,15 @@ def stage_fit(args) -> None:
             print_table(f"{name} ({len(cols)} features), leave one {by} out", tab)
             report[f"{name}/{by}"] = tab
     if args.report:
-        Path(args.report).write_text(json.dumps(report, indent=1) + "\n")
+        write_report(args.report, "development", report)
+
+
+def write_report(path, section, data) -> None:
+    """Put ``data`` under ``section`` of the JSON report at ``path`` (the other sections kept)."""
+    path = Path(path)
+    old = json.loads(path.read_text()) if path.exists() else {}
+    old[section] = data
+    path.write_text(json.dumps(old, indent=1) + "\n")
 
 
 
@@ -790,7 +824,7 @@ def stage_final(args) -> None:
     print("lowest final scenes:", ", ".join(f"{a} {b:.2f}" for a, b in worst))
     report["final_per_scene"] = per
     if args.report:
-        Path(args.report).write_text(json.dumps(report, indent=1) + "\n")
+        write_report(args.report, "final", report)
     if args.write:
         np.savez_compressed(DATA / "hiq_model.npz", names=np.array(FEATURE_NAMES),
                             **{k: (v.astype(np.int16) if k in ("feature", "left", "right") else v)

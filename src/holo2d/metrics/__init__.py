@@ -11,10 +11,13 @@ Full-reference, against a ground truth: :func:`psnr` and :func:`ssim`.
 Holoscopy-aware: :func:`seam_index` (patch seams on the micro-lens
 boundaries, 1 = none), :func:`periodic_seam` (the same at a pitch the image
 shows, no camera needed) and :func:`hiq` (holo2d's no-reference quality
-index of extractions, an SSIM estimate trained on synthetic scenes, higher is
+index of extractions, an SSIM estimate learnt on rendered scenes of many
+content sources, higher is better).  Raw-referenced:
+:func:`reprojection_score` (how well an extraction, re-projected through the
+camera model, predicts the raw's micro-images; no training, higher is
 better).  :func:`train_niqe` fits NIQE's pristine model on other images;
 ``niqe(image, model="synthetic")`` and ``brisque(image, model="synthetic")``
-use the models retrained on holo2d's synthetic scenes (issue 19).  :func:`normalise_minmax` maps a set of scores to
+use the models retrained on holo2d's synthetic scenes.  :func:`normalise_minmax` maps a set of scores to
 [0, 1], as the thesis does before comparing metrics (§5.2).
 
 Every function takes a gray ``(M, N)`` or RGB ``(M, N, 3)`` image, ``uint8``
@@ -31,10 +34,11 @@ from holo2d.metrics.brisque import brisque
 from holo2d.metrics.full_reference import psnr, ssim
 from holo2d.metrics.hiq import hiq, hiq_features
 from holo2d.metrics.niqe import niqe, train_niqe
+from holo2d.metrics.reprojection import reprojection_score
 from holo2d.metrics.seam import periodic_seam, seam_index
 
 __all__ = ["niqe", "brisque", "aqi", "psnr", "ssim", "seam_index", "periodic_seam", "hiq",
-           "hiq_features", "train_niqe", "normalise_minmax"]
+           "hiq_features", "reprojection_score", "train_niqe", "normalise_minmax"]
 
 
 def normalise_minmax(values) -> np.ndarray:
