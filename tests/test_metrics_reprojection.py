@@ -60,3 +60,26 @@ def test_bad_range_is_one_line(scene):
     _, lf, gt, _ = scene
     with pytest.raises(InputError, match="m_range"):
         reprojection_score(gt, lf, m_range=(5, 2))
+
+
+def test_cli_rates_with_the_raw(cli, tmp_path, capsys, scene):
+    import json
+    from holo2d.io import read_image, write_image
+    s, lf, gt, height = scene
+    raw, cam = tmp_path / "raw.png", tmp_path / "camera.toml"
+    write_image(raw, s.raw)
+    s.camera.save(cam)
+    paths = []
+    for m in ("rpbe", "ave"):
+        p = tmp_path / f"{m}.png"
+        write_image(p, api.render(lf, m, height=height).image)
+        paths.append(str(p))
+    capsys.readouterr()
+    assert cli(["metrics", *paths, "--raw", str(raw), "--camera", str(cam), "-m", "reprojection",
+                "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    lf8 = api.prepare(read_image(raw), s.camera)
+    assert rows[0]["reprojection"] == pytest.approx(reprojection_score(read_image(paths[0]), lf8))
+    assert rows[0]["reprojection"] > rows[1]["reprojection"] + 0.2
+    assert cli(["metrics", paths[0], "-m", "reprojection"]) == 2
+    assert "--raw" in capsys.readouterr().err

@@ -22,6 +22,7 @@ METRICS = {
     "ssim": ("reference", "{:.4f}"),
     "seam": ("camera", "{:.3f}"),
     "hiq": (None, "{:.4f}"),
+    "reprojection": ("raw", "{:.4f}"),
 }
 
 
@@ -45,7 +46,7 @@ def load_camera(path):
 
 
 def rate(image, names, reference=None, camera=None, source_shape=None, border=0,
-         extent=None, niqe_model=None, brisque_model=None) -> dict:
+         extent=None, niqe_model=None, brisque_model=None, light_field=None) -> dict:
     """The metrics ``names`` of one image, as a dict name -> value.
 
     The 8-bit levels and MATLAB gray image that NIQE, BRISQUE and AQI start
@@ -76,6 +77,8 @@ def rate(image, names, reference=None, camera=None, source_shape=None, border=0,
             out[name] = m.seam_index(image, camera, source_shape, extent=extent)
         elif name == "hiq":
             out[name] = m.hiq(image)
+        elif name == "reprojection":
+            out[name] = m.reprojection_score(image, light_field)
     return out
 
 
@@ -83,18 +86,19 @@ _WORKER = {}
 
 
 _SETTINGS = ("names", "reference", "camera", "source_shape", "border", "extent", "niqe_model",
-             "brisque_model")
+             "brisque_model", "light_field")
 
 
 def _init_worker(names, reference, camera, source_shape, border, extent, niqe_model=None,
-                 brisque_model=None, quiet=None) -> None:
+                 brisque_model=None, light_field=None, quiet=None) -> None:
     """Set what every image is rated with (in this process, or in a worker process)."""
     if quiet is not None:
         from holo2d.progress import set_quiet
         set_quiet(quiet)
     _WORKER.update(names=names, reference=reference, camera=camera,
                    source_shape=source_shape, border=border, extent=extent,
-                   niqe_model=niqe_model, brisque_model=brisque_model)
+                   niqe_model=niqe_model, brisque_model=brisque_model,
+                   light_field=light_field)
 
 
 def _rate_file(path) -> dict:
@@ -199,6 +203,9 @@ def train_niqe_files(folder, out) -> int:
                    "extractions as 'holo2d extract --fit none' writes them.")
 @click.option("--source-shape", metavar="HxW",
               help="Size of the pre-processed raw image, height first (with --camera).")
+@click.option("--raw", metavar="RAW",
+              help="The raw image the extractions came from (with --camera): adds the "
+                   "raw-referenced score (key 'reprojection').")
 @click.option("--border", type=click.IntRange(min=0), default=0, show_default=True,
               help="Pixels ignored at each edge by PSNR and SSIM.")
 @click.option("-j", "--jobs", type=click.IntRange(min=0), default=1, show_default=True,
@@ -216,7 +223,7 @@ def train_niqe_files(folder, out) -> int:
               help="Fit NIQE's pristine model on the images in DIR; write it to -o.")
 @click.option("-o", "--output", metavar="MODEL.npz", help="Where --train-niqe writes the model.")
 @common_options
-def metrics_command(images, reference, as_json, as_csv, normalise, camera, source_shape,
+def metrics_command(images, reference, as_json, as_csv, normalise, camera, source_shape, raw,
                     border, jobs, chosen, niqe_model, brisque_model, train_dir, output):
     """Rate 2D images with NIQE, BRISQUE and AQI (and PSNR/SSIM, seam index).
 
@@ -230,6 +237,7 @@ def metrics_command(images, reference, as_json, as_csv, normalise, camera, sourc
       holo2d metrics out.png --camera scene/camera.toml --source-shape 1080x1920
       holo2d metrics study/*.png --normalise --csv -j 0 > scores.csv
       holo2d metrics out/*.png -m hiq -m niqe --niqe-model synthetic
+      holo2d metrics out/*.png --raw raw.png --camera camera.toml -m reprojection
       holo2d metrics --train-niqe pristine/ -o model.npz
     """
     from holo2d.io import read_image
@@ -252,18 +260,29 @@ def metrics_command(images, reference, as_json, as_csv, normalise, camera, sourc
         raise InputError("give --json or --csv, not both")
     if camera is None and source_shape is not None:
         raise InputError("--source-shape goes with --camera; give the camera file too")
+    if raw is not None and camera is None:
+        raise InputError("--raw needs the camera of the raw; give --camera FILE.toml too")
+    lf = None
+    if raw is not None:
+        from holo2d import api
+        lf = api.prepare(raw, load_camera(camera))
+        if source_shape is None:
+            source_shape = "x".join(str(v) for v in lf.shape[:2])
     if camera is not None and source_shape is None:
         raise InputError("--camera needs --source-shape HxW, the size of the pre-processed "
                          "raw image the extractions came from")
     names = list(dict.fromkeys(chosen)) or (
         ["niqe", "brisque", "aqi"] + (["psnr", "ssim"] if reference else [])
-        + (["seam"] if camera else []))
+        + (["seam"] if camera else []) + (["reprojection"] if raw else []))
     for name in names:
         need = METRICS[name][0]
         if need == "reference" and reference is None:
             raise InputError(f"{name} needs a ground truth; give --reference GT")
         if need == "camera" and camera is None:
             raise InputError("seam needs the camera; give --camera FILE.toml --source-shape HxW")
+        if need == "raw" and raw is None:
+            raise InputError("reprojection needs the raw and its camera; give --raw RAW "
+                             "--camera FILE.toml")
     ref = read_image(reference) if reference is not None else None
     cam = load_camera(camera) if camera is not None else None
     shape = parse_shape(source_shape) if source_shape is not None else None
@@ -281,7 +300,7 @@ def metrics_command(images, reference, as_json, as_csv, normalise, camera, sourc
     if brisque_model is not None:
         brisque_svr(brisque_model)
         brisque_range(brisque_model)
-    _init_worker(names, ref, cam, shape, border, extent, niqe_model, brisque_model)
+    _init_worker(names, ref, cam, shape, border, extent, niqe_model, brisque_model, lf)
     rows = _rate_files(list(images), jobs)
     if normalise:
         for name in names:
