@@ -1,9 +1,9 @@
-"""hiq on the real Plenoptic 2.0 capture georgiev_253a (issue 19's real-image check).
+"""hiq and the raw-referenced score on the real Plenoptic 2.0 capture georgiev_253a.
 
 DAPBe is plainly the best to the eye (both depths sharp); NIQE and BRISQUE
-rate the visibly blurred SSPBe at M=14 above it.  hiq must rate DAPBe, and the
-default method where it is another, above SSPBe at M=14 and SSPe at M=9, at
-the study's 1080-line condition.
+rate the visibly blurred SSPBe at M=14 above it.  hiq and the re-projection
+score must rate DAPBe, and the default method where it is another, above
+SSPBe at M=14 and SSPe at M=9, at the study's 1080-line condition.
 """
 import json
 
@@ -13,7 +13,7 @@ import holo2d
 from holo2d import api
 from holo2d.camera import Camera
 from holo2d.methods import DEFAULT
-from holo2d.metrics import hiq
+from holo2d.metrics import hiq, reprojection_score
 
 from conftest import REAL_DATA
 
@@ -33,13 +33,15 @@ def scores():
                                 ("sspbe14", "sspbe", 14), ("sspe9", "sspe", 9)):
         if name == "default" and DEFAULT == "dapbe":
             continue
-        out[name] = hiq(api.render(lf, method, patch=patch, height=1080).image)
+        img = api.render(lf, method, patch=patch, height=1080).image
+        out[name] = {"hiq": hiq(img), "reprojection": reprojection_score(img, lf)}
     return out
 
 
+@pytest.mark.parametrize("metric, margin", [("hiq", 0.01), ("reprojection", 0.03)])
 @pytest.mark.parametrize("worse", ["sspbe14", "sspe9"])
 @pytest.mark.parametrize("method", ["dapbe", "default"])
-def test_all_in_focus_rated_above_single_patch_sizes(scores, method, worse):
+def test_all_in_focus_rated_above_single_patch_sizes(scores, method, worse, metric, margin):
     if method not in scores:
         pytest.skip(f"the default method is {DEFAULT}")
-    assert scores[method] > scores[worse], scores
+    assert scores[method][metric] > scores[worse][metric] + margin, scores

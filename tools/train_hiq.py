@@ -850,7 +850,7 @@ def stage_check(args) -> None:
     from holo2d import api
     from holo2d.camera import Camera
     from holo2d.methods import DEFAULT
-    from holo2d.metrics import hiq, niqe
+    from holo2d.metrics import hiq, niqe, reprojection_score
     folder = REAL / "georgiev_253a"
     src = json.loads((folder / "source.json").read_text())
     cam = Camera(pitch_x=src["pitch_x"], pitch_y=src["pitch_y"], offset_x=src["offset_x"],
@@ -862,16 +862,18 @@ def stage_check(args) -> None:
     out = {}
     for tag, method, patch in rows:
         img = api.render(lf, method, patch=patch, height=1080).image
-        out[tag] = {"hiq": hiq(img), "niqe": niqe(img)}
-        print(f"{tag:12s} hiq {out[tag]['hiq']:.3f}  NIQE {out[tag]['niqe']:.2f}", flush=True)
+        out[tag] = {"hiq": hiq(img), "niqe": niqe(img), "reprojection": reprojection_score(img, lf)}
+        print(f"{tag:12s} hiq {out[tag]['hiq']:.3f}  reprojection {out[tag]['reprojection']:.3f}"
+              f"  NIQE {out[tag]['niqe']:.2f}", flush=True)
     for kind in ("sspbe", "sspe"):
         tags = [t for t in out if t.startswith(kind + "-")]
         target = [-abs(float(t.split("M")[1]) - 9) for t in tags]
-        for metric, sign in (("hiq", 1), ("niqe", -1)):
+        for metric, sign in (("hiq", 1), ("reprojection", 1), ("niqe", -1)):
             r = spearman(sign * np.array([out[t][metric] for t in tags]), np.array(target))
             print(f"{kind} patch sizes, Spearman of {metric} with -|M - 9|: {r:.2f}")
-    ok = out["default"]["hiq"] > max(out["sspbe-M14"]["hiq"], out["sspe-M9"]["hiq"])
-    print(f"default above SSPBe M=14 and SSPe M=9: {ok}")
+    for metric in ("hiq", "reprojection"):
+        ok = out["default"][metric] > max(out["sspbe-M14"][metric], out["sspe-M9"][metric])
+        print(f"{metric}: default above SSPBe M=14 and SSPe M=9: {ok}")
 
 
 # --------------------------------------------------------------------------- command line

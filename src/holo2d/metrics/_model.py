@@ -15,7 +15,7 @@ def _path(name: str):
     return resources.files(PACKAGE).joinpath("data").joinpath(name)
 
 
-#: the models fitted on holo2d's synthetic scenes (tools/train_hiq.py), by name
+#: the models fitted on holo2d's synthetic scenes (tools/train_retrained_iqa.py), by name
 SYNTHETIC = {"niqe": "niqe_synthetic.npz", "brisque": "brisque_synthetic.model"}
 
 

@@ -1,13 +1,14 @@
-"""``hiq``: a no-reference quality index made for 2D extractions (thesis §7.2.2, issue 19).
+"""``hiq``: a no-reference quality index made for 2D extractions (thesis §7.2.2).
 
 The thesis found that NIQE, BRISQUE and AQI cannot reliably rate 2D
 extractions, and proposed (§7.2.2) a metric that is sensitive to the
 distortions extractions actually have.  ``hiq`` measures those distortions
 (:func:`hiq_features`) and maps them to an estimate of the SSIM the image
 would have against its all-in-focus ground truth, with small boosted
-regression trees fitted on holo2d's synthetic scenes (``tools/train_hiq.py``; the model and its
-training scenes are ``data/hiq_model.npz`` and ``data/hiq_scenes.json``).
-Higher is better; about 0-1 like SSIM.
+regression trees learnt by scikit-learn on rendered scenes of six content
+sources and three camera families (``tools/train_hiq.py``, which derives the
+scenes from its master seed; the model is ``data/hiq_model.npz``, NumPy node
+arrays).  Higher is better; about 0-1 like SSIM.
 """
 from __future__ import annotations
 
@@ -422,12 +423,13 @@ def hiq(image) -> float:
     (:func:`hiq_features`): patch seams and blocking at the pitch the image
     shows, honeycomb and vignetting patterns, blur relative to the image's
     own sharpest regions, ghosting (doubled edges, echoes in the cepstrum),
-    noise and natural-scene statistics.  The model (``data/hiq_model.npz``, the mean of three
-    gradient-boosted models of 500 regression trees of depth 3) is boosted on
-    holo2d's synthetic scenes within each scene, on SSIM standardised per
-    scene (fixed effects: it learns how the extractions of one scene differ,
-    not how scenes differ, every scene weighing alike) and then scaled to SSIM (``tools/train_hiq.py``,
-    cross-validated by scene: docs/metrics.md).  Values lie about in 0-1;
+    noise and natural-scene statistics.  The model (``data/hiq_model.npz``,
+    300 regression trees of depth 3) is boosted within each scene on SSIM
+    standardised per scene, each scene's offset left free (fixed effects: it
+    learns how the extractions of one scene differ, not how scenes differ,
+    every scene weighing alike), and then scaled to SSIM
+    (``tools/train_hiq.py``; its held-out figures by content source and
+    camera family are in docs/metrics.md).  Values lie about in 0-1;
     they are meant to *rank* extractions of one scene (as the thesis ranks
     methods), not to compare different scenes.
 
