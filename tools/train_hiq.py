@@ -1,47 +1,73 @@
-"""Rebuild the trained metric models of holo2d.metrics from synthetic scenes.
+"""Rebuild holo2d's extraction-quality index ``hiq`` (``holo2d.metrics.hiq``) from diverse content.
 
-Three models are fitted on the same synthetic training set and shipped in
-``src/holo2d/metrics/data/``:
+Held-out protocol (fixed before any feature or hyper-parameter was chosen)
+--------------------------------------------------------------------------
+Every training scene has a *content source* and a *camera family*:
 
-* ``hiq_model.npz``: the extraction-quality index :func:`holo2d.metrics.hiq`
-  (gradient-boosted trees fitted, within scenes, to SSIM against the ground
-  truth on the features of :func:`holo2d.metrics.hiq_features`);
-* ``niqe_synthetic.npz``: NIQE's pristine multivariate Gaussian fitted on the
-  ground-truth all-in-focus images (:func:`holo2d.metrics.train_niqe`);
-* ``brisque_synthetic_model`` / ``brisque_synthetic_range``: BRISQUE's
-  epsilon-SVR (libsvm text format) fitted to ``100 (1 - SSIM)`` of the
-  extractions (:func:`holo2d.metrics.train_brisque`).
+content sources (:data:`SOURCES`)
+    ``photo``    scikit-image's natural photographs and photographed textures;
+    ``noise``    procedural spectral noise (fractional Brownian, 1/f^beta, coloured);
+    ``pattern``  gratings, checkers, plaids, dots and warped stripes;
+    ``text``     text and line art (Pillow's font, lines, polygon outlines);
+    ``smooth``   gradients and low-texture regions (soft blobs, very smooth noise);
+    ``synth``    :func:`holo2d.synth.synthesize`'s scenes, rendered by
+                 :mod:`holo2d.synth.render` (the generator the methods were designed with);
+    ``cells``    Voronoi cell mosaics (flat cells, dark cracks, speckle).
+camera families (:data:`CAMERA_FAMILIES`)
+    ``square-upright``, ``square-inverted``, ``hex-upright``, ``hex-inverted``
+    (grid x Keplerian inversion; pitch 14-80 px, circular or square apertures,
+    vignetting, noise, blur and JPEG vary inside every family).
 
-The training set is ``hiq_scenes.json`` (same folder): every scene, seed,
-camera and rendering option, derived from one master seed by
-:func:`scene_list`.  Every scene is rendered with
-:func:`holo2d.synth.synthesize`, and every registered method
-(:func:`holo2d.methods.names`) extracts it at several settings
-(:func:`render_plan`), conditioned to one height with ``holo2d.api.render``
-and quantised to 8 bits, as the study writes its outputs.
+The **final test set** is every scene whose source is :data:`FINAL_SOURCE`
+(``cells``) *or* whose camera family is :data:`FINAL_CAMERA` (``hex-inverted``).
+These scenes are rendered with the rest but are never fitted on and never
+scored while features, target or hyper-parameters are chosen: ``fit`` leaves
+them out, and only ``final`` (run once, for the shipped model) rates them.
+Development figures are leave-one-source-out and leave-one-camera-family-out
+folds on the remaining scenes (scikit-learn's ``LeaveOneGroupOut``).  The real
+capture georgiev_253a is a check only (docs/metrics.md), never training data.
 
-Stages (each caches its results under ``--cache``, default
-``/tmp/holo2d-hiq``, so reruns only redo what is missing)::
+Stages (cached under ``--cache``, default ``/tmp/holo2d-hiq-diverse``; a
+rerun redoes only what is missing)::
 
-    nice -n 10 python tools/train_hiq.py render          # scenes -> cache/renders/*.npz
-    nice -n 10 python tools/train_hiq.py features        # -> cache/features.npz
-    nice -n 10 python tools/train_hiq.py fit --write     # CV report + shipped hiq model
-    nice -n 10 python tools/train_hiq.py all --write     # the three in turn
+    nice -n 10 python tools/train_hiq.py all --write --report src/holo2d/metrics/data/hiq_cv.json
 
-(``--write-retrained`` writes the retrained NIQE and BRISQUE models too;
-``--seed`` sets the boosting's seed, ``--hiq-only`` cross-validates hiq alone.)
+runs, in turn:
 
-``fit`` cross-validates by scene (``--folds`` groups of whole scenes: a
-scene's renders are never scored by a model trained on it) and prints, per
-held-out scene, the Spearman correlation of every metric with SSIM; with
-``--report FILE.json`` it writes those numbers (docs/metrics.md quotes them),
-with ``--plot FILE.png`` the metric-vs-SSIM figure.
+``data``
+    renders every scene of :func:`scene_list` (:func:`render_scene`: the raw,
+    11 extractions, the ground truth) and computes the hiq features, SSIM and
+    NIQE of every render (``--parts N --part i`` for parallel processes);
+``reproject``
+    the raw-referenced score of every render
+    (:func:`holo2d.metrics.reprojection_score`);
+``fit``
+    the development folds (leave one source out, leave one camera family
+    out; ``--variants`` compares the feature sets);
+``final``
+    fits the shipped model on every development scene, rates the final set
+    once and, with ``--write``, writes ``src/holo2d/metrics/data/hiq_model.npz``;
+``check``
+    rates georgiev_253a's outputs at 1080 lines.
+
+scikit-learn fits the model (:func:`fit_hgb`); the trees are exported to
+NumPy node arrays (:func:`export_trees`) so that ``hiq`` predicts without it.
 """
 from __future__ import annotations
+
+#: the content sources of the training scenes (module docstring)
+SOURCES = ("photo", "noise", "pattern", "text", "smooth", "synth", "cells")
+#: the camera families (grid x inversion)
+CAMERA_FAMILIES = ("square-upright", "square-inverted", "hex-upright", "hex-inverted")
+#: the content source held out as the final test set
+FINAL_SOURCE = "cells"
+#: the camera family held out as the final test set
+FINAL_CAMERA = "hex-inverted"
 
 import argparse
 import importlib
 import json
+import math
 import os
 import sys
 import time
@@ -51,126 +77,331 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "src" / "holo2d" / "metrics" / "data"
-SCENES_FILE = DATA / "hiq_scenes.json"
-MASTER_SEED = 19
-N_SCENES = 80
-SCENE_TYPES = ("random", "three_planes", "slanted", "smooth", "periodic", "plane")
-PLANE_IMAGES = ("astronaut", "coffee", "chelsea", "rocket", "camera", "brick", "gravel")
+MASTER_SEED = 30
+N_SCENES = 196
+CACHE = "/tmp/holo2d-hiq-diverse"
+#: scikit-image's photographs and photographed textures (``photo``)
+PHOTOS = ("astronaut", "chelsea", "coffee", "rocket", "stereo_motorcycle", "hubble_deep_field",
+          "retina", "immunohistochemistry", "coins", "moon", "camera", "brick", "gravel", "grass",
+          "cell", "clock", "page")
+#: the project's own scenes (``synth``)
+SYNTH_SCENES = ("random", "three_planes", "slanted", "smooth", "periodic", "plane")
 
 
-# --------------------------------------------------------------------------- scene list
+# --------------------------------------------------------------------------- content sources
+
+def _norm(a, lo=0.03, hi=0.97):
+    a = np.asarray(a, np.float64)
+    a = (a - a.min()) / (a.max() - a.min() + 1e-12)
+    return (lo + (hi - lo) * a).astype(np.float32)
+
+
+def _colourise(g, rng, gray):
+    """A gray field mapped to two or three random colours (or left gray)."""
+    if gray:
+        return g
+    cols = rng.uniform(0.05, 0.95, (3, 3))
+    t = g[..., None]
+    out = np.where(t < 0.5, cols[0] + (cols[1] - cols[0]) * (2 * t), cols[1] + (cols[2] - cols[1]) * (2 * t - 1))
+    return np.clip(out, 0, 1).astype(np.float32)
+
+
+def _spectral(shape, beta, rng):
+    """Gaussian noise with a ``1 / f^beta`` power spectrum (fractional Brownian surface)."""
+    h, w = shape
+    fy = np.fft.fftfreq(h)[:, None]
+    fx = np.fft.rfftfreq(w)[None, :]
+    f = np.hypot(fx, fy)
+    f[0, 0] = 1.0
+    amp = f ** (-beta / 2)
+    amp[0, 0] = 0
+    spec = (rng.standard_normal(amp.shape) + 1j * rng.standard_normal(amp.shape)) * amp
+    return np.fft.irfft2(spec, s=(h, w))
+
+
+def content_photo(shape, rng, gray):
+    from skimage import data, transform
+    name = PHOTOS[int(rng.integers(len(PHOTOS)))]
+    img = getattr(data, name)()
+    img = np.asarray(img[0] if name == "stereo_motorcycle" else img, np.float64)
+    if img.max() > 1.5:
+        img = img / (65535.0 if img.max() > 255 else 255.0)
+    if img.ndim == 3:
+        img = img[..., :3]
+    h, w = shape
+    s = max(h / img.shape[0], w / img.shape[1]) * rng.uniform(1.0, 1.8)
+    if s < 1:
+        img = transform.rescale(img, s, anti_aliasing=True, channel_axis=2 if img.ndim == 3 else None)
+    else:
+        img = transform.rescale(img, s, order=1, channel_axis=2 if img.ndim == 3 else None)
+    r0 = int(rng.integers(0, img.shape[0] - h + 1))
+    c0 = int(rng.integers(0, img.shape[1] - w + 1))
+    img = img[r0:r0 + h, c0:c0 + w]
+    if rng.random() < 0.5:
+        img = img[:, ::-1]
+    if img.ndim == 2 and not gray:
+        img = _colourise(_norm(img), rng, False) if rng.random() < 0.3 else np.repeat(img[..., None], 3, 2)
+    elif img.ndim == 3 and gray:
+        img = img.mean(axis=2)
+    return np.clip(img, 0, 1).astype(np.float32)
+
+
+def content_noise(shape, rng, gray):
+    beta = rng.uniform(1.2, 3.0)
+    if gray:
+        return _norm(_spectral(shape, beta, rng))
+    mix = rng.uniform(0.2, 1.0, (3, 3))
+    chans = [_spectral(shape, beta, rng) for _ in range(3)]
+    return np.stack([_norm(sum(mix[i, j] * chans[j] for j in range(3))) for i in range(3)], axis=2)
+
+
+def content_pattern(shape, rng, gray):
+    h, w = shape
+    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
+    kind = int(rng.integers(5))
+    t = rng.uniform(0, np.pi)
+    u = x * np.cos(t) + y * np.sin(t)
+    v = -x * np.sin(t) + y * np.cos(t)
+    period = rng.uniform(4, 30)
+    if kind == 0:      # sum of gratings
+        g = sum(np.sin(2 * np.pi * (x * np.cos(a) + y * np.sin(a)) / p + rng.uniform(0, 6))
+                for a, p in zip(rng.uniform(0, np.pi, 3), rng.uniform(4, 30, 3)))
+    elif kind == 1:    # checker
+        g = ((np.floor(u / period) + np.floor(v / period)) % 2).astype(np.float64)
+    elif kind == 2:    # plaid
+        g = (np.sin(2 * np.pi * u / period) > rng.uniform(-0.5, 0.5)) * 0.5 + \
+            (np.sin(2 * np.pi * v / rng.uniform(4, 30)) > rng.uniform(-0.5, 0.5)) * 0.5
+    elif kind == 3:    # dots
+        r = rng.uniform(0.2, 0.45) * period
+        g = (np.hypot((u % period) - period / 2, (v % period) - period / 2) < r).astype(np.float64)
+    else:              # warped stripes
+        warp = _spectral(shape, 3.0, rng)
+        warp = warp / (warp.std() + 1e-9) * rng.uniform(2, 10)
+        g = np.sin(2 * np.pi * (u + warp) / period)
+    from scipy import ndimage
+    g = ndimage.gaussian_filter(g.astype(np.float64), rng.uniform(0.3, 1.0))
+    return _colourise(_norm(g), rng, gray)
+
+
+def content_text(shape, rng, gray):
+    from PIL import Image, ImageDraw, ImageFont
+    h, w = shape
+    bg = tuple(int(v) for v in rng.integers(150, 256, 3)) if rng.random() < 0.7 else \
+        tuple(int(v) for v in rng.integers(0, 90, 3))
+    im = Image.new("RGB", (w, h), bg)
+    dr = ImageDraw.Draw(im)
+    words = ("holoscopic", "plenoptic", "focus", "Lorem ipsum dolor", "sit amet", "0123456789",
+             "ABCDEFGHIJ", "the quick brown fox", "jumps over", "micro-lens", "MTF", "x = c + s")
+    ink = lambda: tuple(int(v) for v in (255 - np.array(bg) + rng.integers(-60, 60, 3)).clip(0, 255))
+    y = int(rng.integers(0, 10))
+    while y < h:
+        size = int(rng.integers(9, 42))
+        font = ImageFont.load_default(size=size)
+        x = int(rng.integers(-20, 20))
+        while x < w:
+            txt = words[int(rng.integers(len(words)))]
+            dr.text((x, y), txt, fill=ink(), font=font)
+            x += int(font.getlength(txt)) + int(rng.integers(5, 30))
+        y += int(size * rng.uniform(1.1, 1.8))
+    for _ in range(int(rng.integers(3, 15))):        # line art
+        pts = [tuple(int(v) for v in (rng.integers(0, w), rng.integers(0, h))) for _ in range(int(rng.integers(2, 6)))]
+        dr.line(pts, fill=ink(), width=int(rng.integers(1, 4)))
+    for _ in range(int(rng.integers(0, 6))):
+        c = rng.integers(0, [w, h]); r = int(rng.integers(5, 60))
+        dr.ellipse([int(c[0]) - r, int(c[1]) - r, int(c[0]) + r, int(c[1]) + r], outline=ink(),
+                   width=int(rng.integers(1, 4)))
+    a = np.asarray(im, np.float32) / 255.0
+    return a.mean(axis=2) if gray else a
+
+
+def content_smooth(shape, rng, gray):
+    h, w = shape
+    y, x = np.mgrid[0:h, 0:w].astype(np.float64)
+    t = rng.uniform(0, 2 * np.pi)
+    g = (x * np.cos(t) + y * np.sin(t)) / max(h, w)
+    if rng.random() < 0.5:
+        cx, cy = rng.uniform(0, w), rng.uniform(0, h)
+        g = g + rng.uniform(0.5, 2) * np.hypot(x - cx, y - cy) / max(h, w)
+    g = g + rng.uniform(0.2, 1.0) * _norm(_spectral(shape, rng.uniform(3.5, 4.5), rng))
+    for _ in range(int(rng.integers(0, 5))):
+        cx, cy, r = rng.uniform(0, w), rng.uniform(0, h), rng.uniform(10, 80)
+        g = g + rng.uniform(-0.4, 0.4) * np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2 * r * r))
+    g = _norm(g, *sorted(rng.uniform(0.1, 0.9, 2)))
+    out = _colourise(_norm(g), rng, gray)
+    lo_, hi_ = sorted(rng.uniform(0.05, 0.95, 2))
+    return (lo_ + (hi_ - lo_) * out).astype(np.float32)
+
+
+def content_cells(shape, rng, gray):
+    from scipy import ndimage, spatial
+    h, w = shape
+    n = int(rng.integers(20, 400))
+    pts = np.column_stack([rng.uniform(0, h, n), rng.uniform(0, w, n)])
+    yy, xx = np.mgrid[0:h, 0:w]
+    d, lab = spatial.cKDTree(pts).query(np.column_stack([yy.ravel(), xx.ravel()]), k=2)
+    lab = lab[:, 0].reshape(h, w)
+    crack = (d[:, 1] - d[:, 0]).reshape(h, w)
+    cols = rng.uniform(0.1, 0.95, (n, 1 if gray else 3))
+    img = cols[lab]
+    width = rng.uniform(0.5, 3.0)
+    img = img * (1 - rng.uniform(0.4, 0.9) * np.exp(-(crack / width) ** 2))[..., None]
+    img = img + rng.uniform(0, 0.08) * rng.standard_normal(img.shape)
+    img = ndimage.gaussian_filter(img, (0.6, 0.6, 0))
+    img = np.clip(img, 0, 1).astype(np.float32)
+    return img[..., 0] if gray else img
+
+
+CONTENT = {"photo": content_photo, "noise": content_noise, "pattern": content_pattern,
+           "text": content_text, "smooth": content_smooth, "cells": content_cells}
+
+
+# --------------------------------------------------------------------------- scenes and cameras
 
 def scene_list(n=N_SCENES, seed=MASTER_SEED) -> list:
-    """The training scenes: name, seed, camera and rendering options of each, from ``seed``.
+    """Every scene's source, camera family, camera, layout and degradations, from ``seed``.
 
-    Half the scenes are ``random`` stacks (each seed another layout and set of
-    textures), the rest cycle through the other named scenes.  Cameras: pitch
-    20-36 px, square or hex grid, 10 x 8 to 20 x 15 micro-images (at most
-    about 480 x 400 px of X plane); sensor noise 0-0.02, micro-lens
-    vignetting, circular apertures, defocus.  The output height is the X
-    plane's, or 0.6 of it (extractions shown below the X resolution, as a
-    1080-line study output of a large raw is).
+    Sources cycle through :data:`SOURCES`; the family is drawn.  Cameras:
+    pitch 14-80 px (log-uniform, to 0.1 px), a small rotation in a third of
+    them, square or hex grid and upright or inverted micro-images (the
+    family), no field stop / a disc / a square, thin-lens radius 0-0.5
+    half-pitches focused inside the scene's depth range, extra vignetting in
+    a third.  Raws of 200-340 px a side (at least 4 x 3 micro-images).
+    Degradations of the raw: sensor noise 0-0.02 (and shot noise), a
+    Gaussian blur of 0.3-0.9 px in a quarter, JPEG at quality 40-92 in a
+    quarter.  Layouts: 1-6 layers, slanted back planes and slanted
+    foreground shapes, ellipses, rectangles, polygons, bars and rings.
+    Output height: the X extent's, 0.6 or 1.5 of it.
     """
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n):
-        name = "random" if i % 2 == 0 else SCENE_TYPES[1 + (i // 2) % (len(SCENE_TYPES) - 1)]
-        pitch = float(rng.choice([20, 24, 28, 32, 36]))
-        kmax = max(10, min(20, int(480 // pitch)))
-        k = int(rng.integers(10, kmax + 1))
-        l_ = int(rng.integers(8, min(15, max(8, int(400 // pitch))) + 1))
-        opts = {"noise": float(rng.choice([0.0, 0.0, 0.005, 0.01, 0.02]))}
-        if rng.random() < 0.35:
-            opts["vignetting"] = float(rng.choice([0.3, 0.6]))
-        if rng.random() < 0.25:
-            opts["aperture"] = 0.95
-        if rng.random() < 0.2:
-            opts["defocus"] = 0.1
-        scene_opts = {}
-        if name == "plane":
-            scene_opts["image"] = str(PLANE_IMAGES[int(rng.integers(len(PLANE_IMAGES)))])
-        if rng.random() < 0.15:
-            scene_opts["gray"] = True
-        out.append({
-            "id": f"s{i:03d}-{name}", "scene": name, "seed": int(rng.integers(1, 10 ** 6)),
-            "pitch": pitch, "grid": "hex" if rng.random() < 0.3 else "square",
-            "micro_images": [k, l_], "render": opts, "scene_options": scene_opts,
-            "height_factor": 0.6 if rng.random() < 0.3 else 1.0,
-        })
+        source = SOURCES[i % len(SOURCES)]
+        family = CAMERA_FAMILIES[int(rng.integers(len(CAMERA_FAMILIES)))]
+        pitch = round(float(np.exp(rng.uniform(np.log(14), np.log(80)))), 1)
+        side = rng.uniform(200, 340, 2)
+        grid = family.split("-")[0]
+        py = pitch * (math.sqrt(3) / 2 if grid == "hex" else 1.0)
+        spec = {
+            "id": f"d{i:03d}-{source}-{family}", "source": source, "family": family,
+            "seed": int(rng.integers(1, 10 ** 6)), "pitch": pitch, "grid": grid,
+            "inverted": family.endswith("inverted"),
+            "rotation": round(float(rng.uniform(-1, 1)), 2) if rng.random() < 0.33 else 0.0,
+            "offset": [round(float(v), 2) for v in rng.uniform(0.3, 0.7, 2)],
+            "micro_images": [max(4, int(side[0] // pitch)), max(3, int(side[1] // py))],
+            "aperture": str(rng.choice(["none", "circle", "square"])),
+            "aperture_size": round(float(rng.uniform(0.8, 1.0)), 2),
+            "lens_radius": round(float(rng.choice([0.0, rng.uniform(0.05, 0.5)])), 3),
+            "vignetting": round(float(rng.uniform(0.1, 0.6)), 2) if rng.random() < 0.33 else 0.0,
+            "lens_distance": round(float(rng.uniform(2, 5)), 2),
+            "noise": float(rng.choice([0.0, 0.0, 0.003, 0.008, 0.015, 0.02])),
+            "poisson": float(rng.choice([0, 0, 0, 300, 1000])),
+            "blur": round(float(rng.uniform(0.3, 0.9)), 2) if rng.random() < 0.25 else 0.0,
+            "jpeg": int(rng.integers(40, 93)) if rng.random() < 0.25 else 0,
+            "gray": bool(rng.random() < 0.15),
+            "n_layers": int(rng.integers(1, 7)),
+            "m_low": round(float(rng.uniform(0.12, 0.24)), 3),
+            "m_span": round(float(rng.uniform(0.06, 0.2)), 3),
+            "height_factor": float(rng.choice([0.6, 1.0, 1.0, 1.5])),
+        }
+        out.append(spec)
     return out
 
 
-def load_scenes(path=SCENES_FILE) -> list:
-    """The scene list shipped beside the models (written by ``render --write-scenes``)."""
-    return json.loads(Path(path).read_text(encoding="utf-8"))["scenes"]
+def _camera(spec):
+    from holo2d.camera import Camera
+    grid = spec["grid"]
+    py = spec["pitch"] * (math.sqrt(3) / 2 if grid == "hex" else 1.0)
+    return Camera(pitch_x=spec["pitch"], grid=grid, inverted=spec["inverted"],
+                  rotation=spec["rotation"], offset_x=spec["offset"][0] * spec["pitch"] + spec["pitch"],
+                  offset_y=spec["offset"][1] * py + py)
+
+
+def _shape_mask(kind, h, w, rng):
+    from skimage import draw
+    m = np.zeros((h, w), np.float32)
+    cy, cx = rng.uniform(0.1, 0.9) * h, rng.uniform(0.1, 0.9) * w
+    s = min(h, w)
+    if kind == "ellipse":
+        rr, cc = draw.ellipse(cy, cx, rng.uniform(0.06, 0.3) * s, rng.uniform(0.06, 0.3) * s,
+                              shape=(h, w), rotation=rng.uniform(0, np.pi))
+    elif kind == "rectangle":
+        a, b = rng.uniform(0.05, 0.3, 2) * s
+        rr, cc = draw.polygon([cy - a, cy - a, cy + a, cy + a], [cx - b, cx + b, cx + b, cx - b], (h, w))
+    elif kind == "polygon":
+        k = int(rng.integers(3, 8))
+        ang = np.sort(rng.uniform(0, 2 * np.pi, k))
+        rad = rng.uniform(0.08, 0.3, k) * s
+        rr, cc = draw.polygon(cy + rad * np.sin(ang), cx + rad * np.cos(ang), (h, w))
+    elif kind == "bar":
+        t = rng.uniform(0, np.pi)
+        y, x = np.mgrid[0:h, 0:w]
+        d = np.abs((x - cx) * np.sin(t) - (y - cy) * np.cos(t))
+        m[d < rng.uniform(0.03, 0.12) * s] = 1
+        return m
+    else:  # ring
+        y, x = np.mgrid[0:h, 0:w]
+        r = np.hypot(x - cx, y - cy)
+        r0 = rng.uniform(0.08, 0.25) * s
+        m[(r > r0) & (r < r0 * rng.uniform(1.2, 1.8))] = 1
+        return m
+    m[rr, cc] = 1
+    return m
+
+
+def build_scene(spec, shape):
+    """The layered scene of ``spec`` (not ``synth``) for a pre-processed raw of ``shape``."""
+    from holo2d.synth.layers import Layer, Scene
+    rng = np.random.default_rng(spec["seed"])
+    mu = spec["pitch"]
+    n = spec["n_layers"]
+    lo = max(2.5, spec["m_low"] * mu)
+    hi = max(lo + 1.0, (spec["m_low"] + spec["m_span"]) * mu)
+    ms = np.sort(rng.uniform(lo, hi, n))[::-1]
+    ms[0], ms[-1] = hi, lo
+    margin = int(min(400, 0.5 * mu * mu / lo + 4))
+    h, w = shape[0] + 2 * margin, shape[1] + 2 * margin
+    make = CONTENT[spec["source"]]
+    layers = []
+    for i, m in enumerate(ms):
+        tex = make((h, w), rng, spec["gray"])
+        back = i == n - 1
+        alpha = None
+        if not back:
+            alpha = np.zeros((h, w), np.float32)
+            for _ in range(int(rng.integers(1, 4))):
+                kind = str(rng.choice(["ellipse", "rectangle", "polygon", "bar", "ring"]))
+                sub = _shape_mask(kind, shape[0], shape[1], rng)
+                alpha[margin:margin + shape[0], margin:margin + shape[1]] = np.maximum(
+                    alpha[margin:margin + shape[0], margin:margin + shape[1]], sub)
+        patch = float(m)
+        if (back and rng.random() < 0.4) or (not back and rng.random() < 0.2):
+            # a slanted plane: M linear over X, within the scene's range
+            y, x = np.mgrid[0:h, 0:w].astype(np.float32)
+            t = rng.uniform(0, 2 * np.pi)
+            r = (x * np.cos(t) + y * np.sin(t))
+            r = (r - r.min()) / (r.max() - r.min())
+            span = rng.uniform(0.3, 1.0) * (hi - lo)
+            base = np.clip(m - span / 2, lo, hi - span)
+            patch = (base + span * r).astype(np.float32)
+        layers.append(Layer(tex, patch, alpha, origin=(-margin, -margin), name=spec["source"]))
+    return Scene(tuple(layers), spec["source"])
 
 
 # --------------------------------------------------------------------------- rendering
 
-def render_plan(m_lo, m_hi, methods) -> list:
-    """``(method, patch, options, tag)`` of every extraction of one scene.
+def render_plan(m_lo, m_hi) -> list:
+    """``(method, patch, tag)``: the default (RPBe), DAPBe, AVe, SSPBe at five sizes, SSPe at three.
 
-    Methods that choose their own patch sizes (DAPBe, DMe, DBe, the default
-    method) run once; AVe once; SSPBe (and any other method taking a patch)
-    at six patch sizes from ``0.75 m_lo`` to ``1.15 m_hi``; SSPe at four
-    whole-sample sizes across ``[m_lo, m_hi]``; VSBe with 5 views at the
-    drifts that focus the two ends of the range and one too far.
+    SSPBe from ``0.75 m_lo`` to ``1.15 m_hi``, SSPe at whole sizes across
+    ``[m_lo, m_hi]`` (at least 2).
     """
-    from holo2d.methods import get
-    from holo2d.study.pipeline import vsbe_drift
-
-    plan = []
-    for name in methods:
-        meta = get(name)
-        if name == "vsbe":
-            drifts = sorted({vsbe_drift(m, 5) for m in (m_lo, m_hi)} | {0})
-            for d in drifts:
-                plan.append((name, None, {"views": 5, "drift": int(d)}, f"vsbe-d{d}"))
-        elif name == "sspe":
-            for m in sorted({int(round(v)) for v in np.linspace(m_lo, m_hi, 4)}):
-                plan.append((name, float(max(m, 2)), {}, f"sspe-M{max(m, 2)}"))
-        elif meta.takes_patch:
-            for m in np.linspace(0.75 * m_lo, 1.15 * m_hi, 6):
-                plan.append((name, round(float(m), 2), {}, f"{name}-M{m:.2f}"))
-        else:
-            plan.append((name, None, {}, name))
+    from holo2d.methods import DEFAULT
+    plan = [(DEFAULT, None, "default"), ("dapbe", None, "dapbe"), ("ave", None, "ave")]
+    for m in np.linspace(0.75 * m_lo, 1.15 * m_hi, 5):
+        plan.append(("sspbe", round(float(m), 2), f"sspbe-M{m:.2f}"))
+    for m in sorted({max(2, int(round(v))) for v in np.linspace(m_lo, m_hi, 3)}):
+        plan.append(("sspe", float(m), f"sspe-M{m}"))
     return plan
-
-
-def render_scene(spec, skip=()) -> dict:
-    """Render one scene and all its extractions: 8-bit images, ground truth, plan.
-
-    Extractions whose tag is in ``skip`` (already rendered) are left out.
-    """
-    from holo2d import api
-    from holo2d.camera import Camera
-    from holo2d.methods import names
-    from holo2d.synth import synthesize
-
-    cam = Camera(pitch_x=spec["pitch"], grid=spec["grid"])
-    syn = synthesize(spec["scene"], camera=cam, seed=spec["seed"],
-                     micro_images=tuple(spec["micro_images"]), supersample=3,
-                     **spec["render"], **spec["scene_options"])
-    lf = api.prepare(syn.raw, syn.camera)
-    x0, y0, x1, y1 = lf.extent
-    height = max(192, int(round(spec["height_factor"] * (y1 - y0))))
-    lo, hi = syn.scene.m_range
-    from holo2d.output import condition
-    gt = condition(syn.gt(out_height=height), height, (x1 - x0) / (y1 - y0), "crop")
-    images, tags = [], []
-    for method, patch, options, tag in render_plan(lo, hi, names()):
-        if tag in skip:
-            continue
-        try:
-            img = api.render(lf, method, patch=patch, height=height, **options).image
-        except Exception as exc:  # noqa: BLE001 - a method that cannot run here is left out
-            print(f"  {spec['id']} {tag}: {exc}", file=sys.stderr)
-            continue
-        images.append(to_u8(img))
-        tags.append(tag)
-    return {"gt": to_u8(gt, 16), "images": np.stack(images) if images else
-            np.zeros((0, *gt.shape), np.uint8), "tags": np.array(tags, dtype=str),
-            "m_range": np.array([lo, hi])}
 
 
 def to_u8(img, bits=8):
@@ -180,551 +411,495 @@ def to_u8(img, bits=8):
     return np.floor(a).astype(np.uint8 if bits == 8 else np.uint16)
 
 
-def stage_render(args) -> None:
-    scenes = scene_list() if args.write_scenes or not SCENES_FILE.exists() else load_scenes()
-    if args.write_scenes:
-        SCENES_FILE.write_text(json.dumps({"master_seed": MASTER_SEED, "scenes": scenes},
-                                          indent=1) + "\n", encoding="utf-8")
-    out = Path(args.cache) / "renders"
-    out.mkdir(parents=True, exist_ok=True)
-    for spec in scenes[: args.limit or None]:
-        path = out / f"{spec['id']}.npz"
-        t0 = time.perf_counter()
-        if path.exists():
-            # methods registered since: render only those, keep the rest
-            old = dict(np.load(path))
-            lo, hi = old["m_range"]
-            from holo2d.methods import names
-            want = [t for *_, t in render_plan(lo, hi, names())]
-            failed = set(old.get("failed", np.array([], str)).tolist())
-            if not set(want) - set(old["tags"].tolist()) - failed:
-                continue
-            new = render_scene(spec, skip=set(old["tags"].tolist()) | failed)
-            missing = set(want) - set(old["tags"].tolist()) - set(new["tags"].tolist())
-            data = {**old, "images": np.concatenate([old["images"], new["images"]]),
-                    "tags": np.concatenate([old["tags"], new["tags"]]),
-                    "failed": np.array(sorted(failed | missing), dtype=str)}
-        else:
-            data = render_scene(spec)
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, **data)
-        os.replace(tmp, path)
-        print(f"{spec['id']}: {len(data['tags'])} renders {data['images'].shape[1:3]} "
-              f"in {time.perf_counter() - t0:.1f} s", flush=True)
+def degrade(raw, spec, rng):
+    """Optical blur, shot and read noise, JPEG compression of the raw, then 8 bits."""
+    from scipy import ndimage
+    a = np.asarray(raw, np.float64)
+    if spec["blur"] > 0:
+        a = ndimage.gaussian_filter(a, (spec["blur"], spec["blur"]) + (0,) * (a.ndim - 2))
+    if spec["poisson"] > 0:
+        a = rng.poisson(np.clip(a, 0, None) * spec["poisson"]) / spec["poisson"]
+    if spec["noise"] > 0:
+        a = a + rng.standard_normal(a.shape) * spec["noise"]
+    u8 = to_u8(a)
+    if spec["jpeg"]:
+        import io
+        from PIL import Image
+        buf = io.BytesIO()
+        Image.fromarray(u8).save(buf, "JPEG", quality=int(spec["jpeg"]))
+        u8 = np.asarray(Image.open(io.BytesIO(buf.getvalue())))
+    return u8.astype(np.float32) / 255.0
 
 
-# --------------------------------------------------------------------------- features
+def make_raw(spec):
+    """The degraded 8-bit raw of one scene, its camera, depth range and ground-truth function."""
+    from holo2d.synth.synthetic import default_shape
 
-def _scene_metrics(path, start=0) -> dict:
-    """Published metrics, SSIM/PSNR and BRISQUE features of the renders of one scene.
-
-    Renders from ``start`` on (earlier ones are cached).
-    """
-    from holo2d import metrics
-    from holo2d.metrics._input import matlab_gray_uint8
-    from holo2d.metrics.brisque import brisque_features
-    from holo2d.metrics.niqe import niqe_features_sharpness
-    from holo2d.metrics.seam import periodic_seam
-
-    d = np.load(path)
-    gt = d["gt"].astype(np.float64) / 65535.0
-    rows = {k: [] for k in ("ssim", "psnr", "niqe", "brisque", "aqi", "seam", "bfeat", "nfeat")}
-    for img in d["images"][start:]:
-        rows["ssim"].append(metrics.ssim(img, gt))
-        rows["psnr"].append(metrics.psnr(img, gt))
-        for key in ("niqe", "brisque", "aqi"):
-            try:
-                rows[key].append(getattr(metrics, key)(img))
-            except Exception:  # noqa: BLE001 - an image a metric cannot rate: NaN
-                rows[key].append(np.nan)
-        rows["seam"].append(periodic_seam(img)["index"])
-        g8 = matlab_gray_uint8(img).astype(np.float64)
-        rows["bfeat"].append(brisque_features(g8))
-        rows["nfeat"].append(niqe_features_sharpness(g8)[0])
-    gray = matlab_gray_uint8(d["gt"]).astype(np.float64)
-    nf, sharp = niqe_features_sharpness(gray)
-    rows["nfeat"] = rows["nfeat"] or np.zeros((0, 1, 36))
-    return {**{k: np.asarray(v, np.float64) for k, v in rows.items()},
-            "gt_niqe_feats": nf, "gt_niqe_sharpness": sharp,
-            "gt_bfeat": brisque_features(gray)}
+    rng = np.random.default_rng(spec["seed"] + 1)
+    cam = _camera(spec)
+    shape = default_shape(cam, tuple(spec["micro_images"]))
+    if spec["source"] == "synth":
+        from holo2d.synth import synthesize
+        name = SYNTH_SCENES[spec["seed"] % len(SYNTH_SCENES)]
+        opts = {"vignetting": spec["vignetting"], "aperture": 0.95 if spec["aperture"] != "none" else 0.0,
+                "defocus": 0.1 if spec["lens_radius"] > 0.25 else 0.0}
+        syn = synthesize(name, camera=cam, seed=spec["seed"], micro_images=tuple(spec["micro_images"]),
+                         supersample=3, gray=spec["gray"], **opts)
+        raw, m_range, gt_of = syn.raw, syn.scene.m_range, lambda hh: syn.gt(out_height=hh)
+    else:
+        from holo2d.synth.raytrace import trace_ground_truth, trace_raw
+        scene = build_scene(spec, shape)
+        m_range = scene.m_range
+        raw = trace_raw(scene, cam, shape, rays=9, lens_radius=spec["lens_radius"],
+                        focus=float(rng.uniform(*m_range)), aperture=spec["aperture"],
+                        aperture_size=spec["aperture_size"], lens_distance=spec["lens_distance"],
+                        vignetting=spec["vignetting"], rng=rng)
+        gt_of = lambda hh: trace_ground_truth(scene, cam, shape, hh, rng=rng)
+    return degrade(raw, spec, rng), cam, m_range, gt_of
 
 
-def stage_features(args) -> None:
-    """Every render's hiq features (recomputed when the features change) and metrics."""
-    hiq_module = importlib.import_module("holo2d.metrics.hiq")
-    version = f"v{hiq_module.FEATURE_VERSION}"
-    out = Path(args.cache) / "features"
-    out.mkdir(parents=True, exist_ok=True)
-    paths = sorted((Path(args.cache) / "renders").glob("s*.npz"))
-    for path in paths[::-1] if args.reverse else paths:
-        if path.name.endswith(".tmp.npz"):
+def render_scene(spec) -> dict:
+    """The raw of one scene (8-bit), its extractions (8-bit) and its ground truth (16-bit)."""
+    from holo2d import api
+    from holo2d.output import condition
+
+    raw, cam, m_range, gt_of = make_raw(spec)
+    lf = api.prepare(raw, cam)
+    x0, y0, x1, y1 = lf.extent
+    height = max(160, int(round(spec["height_factor"] * (y1 - y0))))
+    gt = condition(gt_of(height), height, (x1 - x0) / (y1 - y0), "crop")
+    images, tags = [], []
+    for method, patch, tag in render_plan(*m_range):
+        try:
+            img = api.render(lf, method, patch=patch, height=height).image
+        except Exception as exc:  # noqa: BLE001 - a method that cannot run here is left out
+            print(f"  {spec['id']} {tag}: {exc}", file=sys.stderr)
             continue
-        mpath = out / f"{path.stem}.metrics.npz"
-        fpath = out / f"{path.stem}.hiq-{version}.npz"
+        images.append(to_u8(img))
+        tags.append(tag)
+    return {"gt": to_u8(gt, 16), "images": np.stack(images), "tags": np.array(tags, dtype=str),
+            "m_range": np.array(m_range), "raw": to_u8(raw)}
+
+
+def scene_metrics(d) -> dict:
+    """SSIM to the ground truth and the published NIQE of every render of a scene."""
+    from holo2d import metrics
+    gt = d["gt"].astype(np.float64) / 65535.0
+    ssim, niqe = [], []
+    for img in d["images"]:
+        ssim.append(metrics.ssim(img, gt))
+        try:
+            niqe.append(metrics.niqe(img))
+        except Exception:  # noqa: BLE001 - an image NIQE cannot rate
+            niqe.append(np.nan)
+    return {"ssim": np.array(ssim), "niqe": np.array(niqe)}
+
+
+def _save(path, **data):
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, **data)
+    os.replace(tmp, path)
+
+
+def stage_data(args) -> None:
+    """Render every scene (cached) and compute its features and metrics (cached by version)."""
+    hiq_module = importlib.import_module("holo2d.metrics.hiq")
+    cache = Path(args.cache)
+    (cache / "renders").mkdir(parents=True, exist_ok=True)
+    (cache / "features").mkdir(parents=True, exist_ok=True)
+    specs = scene_list()
+    sel = specs[args.part::args.parts] if args.parts > 1 else specs
+    for spec in sel[: args.limit or None]:
         t0 = time.perf_counter()
-        n = len(np.load(path)["tags"])
-        old = dict(np.load(mpath)) if mpath.exists() else None
-        if old is None or len(old["ssim"]) < n:
-            data = _scene_metrics(path, 0 if old is None else len(old["ssim"]))
-            if old is not None:
-                for k in ("ssim", "psnr", "niqe", "brisque", "aqi", "seam", "bfeat", "nfeat"):
-                    data[k] = np.concatenate([old[k], data[k]]) if len(data[k]) else old[k]
-            tmp = mpath.with_suffix(".tmp.npz")
-            np.savez(tmp, **data)
-            os.replace(tmp, mpath)
-        feats = np.load(fpath)["features"] if fpath.exists() else np.zeros((0, 0))
-        if len(feats) < n:
-            d = np.load(path)
-            new = [hiq_module.hiq_features(img) for img in d["images"][len(feats):]]
-            feats = np.vstack([feats, np.stack(new)]) if len(feats) else np.stack(new)
-            tmp = fpath.with_suffix(".tmp.npz")
-            np.savez(tmp, features=feats)
-            os.replace(tmp, fpath)
-        print(f"{path.stem}: {time.perf_counter() - t0:.1f} s", flush=True)
+        rpath = cache / "renders" / f"{spec['id']}.npz"
+        if not rpath.exists():
+            _save(rpath, **render_scene(spec))
+        elif "raw" not in np.load(rpath).files:      # cached before the raw was kept
+            _save(rpath, **dict(np.load(rpath)), raw=to_u8(make_raw(spec)[0]))
+        mpath = cache / "features" / f"{spec['id']}.metrics.npz"
+        fpath = cache / "features" / f"{spec['id']}.hiq-v{hiq_module.FEATURE_VERSION}.npz"
+        d = None
+        if not mpath.exists():
+            d = dict(np.load(rpath))
+            _save(mpath, **scene_metrics(d))
+        if not fpath.exists():
+            d = d or dict(np.load(rpath))
+            _save(fpath, features=np.stack([hiq_module.hiq_features(i) for i in d["images"]]))
+        print(f"{spec['id']}: {time.perf_counter() - t0:.1f} s", flush=True)
 
 
 def load_dataset(cache) -> dict:
-    """All scenes' features, metrics and labels (the cached results of the first two stages)."""
+    """Features, SSIM, NIQE, scene, source and family of every cached render."""
     hiq_module = importlib.import_module("holo2d.metrics.hiq")
-    version = f"v{hiq_module.FEATURE_VERSION}"
-    cols = {k: [] for k in ("features", "scene", "tag", "method", "ssim", "psnr", "niqe",
-                            "brisque", "aqi", "seam", "bfeat", "nfeat")}
-    gts = []
-    for path in sorted((Path(cache) / "renders").glob("s*.npz")):
-        if path.name.endswith(".tmp.npz"):
+    cache = Path(cache)
+    cols = {k: [] for k in ("features", "ssim", "niqe", "reprojection", "scene", "source", "family",
+                            "tag")}
+    for spec in scene_list():
+        rpath = cache / "renders" / f"{spec['id']}.npz"
+        mpath = cache / "features" / f"{spec['id']}.metrics.npz"
+        fpath = cache / "features" / f"{spec['id']}.hiq-v{hiq_module.FEATURE_VERSION}.npz"
+        if not (rpath.exists() and mpath.exists() and fpath.exists()):
             continue
-        fpath = Path(cache) / "features" / f"{path.stem}.hiq-{version}.npz"
-        mpath = Path(cache) / "features" / f"{path.stem}.metrics.npz"
-        if not (fpath.exists() and mpath.exists()):
+        tags = [str(t) for t in np.load(rpath)["tags"]]
+        m, f = np.load(mpath), np.load(fpath)["features"]
+        cols["features"].append(f)
+        cols["ssim"].append(m["ssim"])
+        cols["niqe"].append(m["niqe"])
+        ppath = cache / "features" / f"{spec['id']}.reproj-v{REPROJECTION_VERSION}.npz"
+        cols["reprojection"].append(np.load(ppath)["score"] if ppath.exists() else np.full(len(tags), np.nan))
+        cols["tag"] += tags
+        for k in ("scene", "source", "family"):
+            cols[k] += [spec["id" if k == "scene" else k]] * len(tags)
+    out = {k: np.concatenate(v) if k in ("features", "ssim", "niqe", "reprojection") else np.array(v)
+           for k, v in cols.items()}
+    return out
+
+
+
+
+#: settings of the raw-referenced score beyond its defaults (radius 0.25, match radius 0.15,
+#: depth from the raw alone: chosen on development scenes, docs/metrics.md)
+REPROJECTION = {}
+REPROJECTION_VERSION = 2
+
+
+def stage_reproject(args) -> None:
+    """The raw-referenced score (:func:`holo2d.metrics.reprojection_score`) of every render (cached)."""
+    from holo2d import api
+    from holo2d.metrics.reprojection import reprojection_score
+    cache = Path(args.cache)
+    specs = scene_list()
+    sel = specs[args.part::args.parts] if args.parts > 1 else specs
+    for spec in sel[: args.limit or None]:
+        rpath = cache / "renders" / f"{spec['id']}.npz"
+        path = cache / "features" / f"{spec['id']}.reproj-v{REPROJECTION_VERSION}.npz"
+        if path.exists() or not rpath.exists():
             continue
-        d, f, m = np.load(path), np.load(fpath), np.load(mpath)
-        # renders added since the features were computed are left out until they are
-        n = min(len(d["tags"]), len(f["features"]), len(m["ssim"]))
-        cols["features"].append(f["features"][:n])
-        cols["scene"] += [path.stem] * n
-        cols["tag"] += [str(t) for t in d["tags"][:n]]
-        cols["method"] += [str(t).split("-")[0] for t in d["tags"][:n]]
-        for k in ("ssim", "psnr", "niqe", "brisque", "aqi", "seam", "bfeat"):
-            cols[k].append(m[k][:n])
-        cols["nfeat"] += list(m["nfeat"][:n])
-        gts.append({"scene": path.stem, "niqe_feats": m["gt_niqe_feats"],
-                    "sharpness": m["gt_niqe_sharpness"], "bfeat": m["gt_bfeat"]})
-    out = {k: (np.concatenate(v) if k in ("features", "ssim", "psnr", "niqe", "brisque", "aqi",
-                                          "seam", "bfeat") else np.array(v))
-           for k, v in cols.items() if k != "nfeat"}
-    out["nfeat"] = cols["nfeat"]
-    out["gt"] = gts
-    return out
+        t0 = time.perf_counter()
+        d = np.load(rpath)
+        lf = api.prepare(d["raw"].astype(np.float32) / 255.0, _camera(spec))
+        _save(path, score=np.array([reprojection_score(i, lf, **REPROJECTION) for i in d["images"]]))
+        print(f"{spec['id']}: {time.perf_counter() - t0:.1f} s", flush=True)
 
 
-# --------------------------------------------------------------------------- models
+# --------------------------------------------------------------------------- learning
 
-N_TREES = 500
-LEARNING_RATE = 0.05
-DEPTH = 3
-N_BINS = 32
-#: the smallest leaves tried; the inner cross-validation (:func:`choose_min_leaf`) picks one
-MIN_LEAVES = (8, 16)
-SUBSAMPLE = 0.7
-#: boosted models averaged (each on its own random subsamples): the held-out
-#: per-scene figures of one model move by a few hundredths with its seed
-N_MEMBERS = 3
-
-
-def _demean(a, groups):
-    out = np.array(a, np.float64, copy=True)
-    for g in groups:
-        out[g] -= out[g].mean(axis=0)
-    return out
+#: the gradient-boosting settings (scikit-learn's HistGradientBoostingRegressor)
+HGB = {"max_depth": 3, "learning_rate": 0.05, "max_iter": 300, "min_samples_leaf": 20,
+       "l2_regularization": 1.0, "max_bins": 64}
+#: feature groups (by name prefix of ``holo2d.metrics.hiq.FEATURE_NAMES``)
+GROUPS = {"seam": ("seam_", "periodicity_", "pattern_", "seam_index"),
+          "sharpness": ("sharp", "blurred_share", "band_", "gradient", "laplacian",
+                        "fine_over_band", "contrast"),
+          "ghost": ("ghost_", "echo", "cepstrum_", "edge_echo_"),
+          "detail": ("detail_",), "noise": ("noise",), "nss": ("brisque_",)}
 
 
-def scene_target(y, groups):
-    """SSIM centred and scaled to unit standard deviation within each scene.
+def group_columns(names, groups):
+    """Indices of the features whose names start with a prefix of one of ``groups``."""
+    pre = tuple(p for g in groups for p in GROUPS[g])
+    return [i for i, n in enumerate(names) if n.startswith(pre)]
 
-    The per-scene Spearman correlation that the model is judged by weighs
-    every scene alike, however far apart its renders' SSIMs lie; boosting on
-    raw SSIM differences would let the scenes with a wide SSIM spread decide
-    the trees and leave those with a narrow one (a few hundredths between
-    good and bad extractions) to chance.  ``(y - mean_s y) / (std_s y + 0.001)``.
+
+def scene_target(y, scenes):
+    """SSIM centred and scaled to unit spread within each scene, ``(y - mean) / (std + 0.001)``.
+
+    The figure of merit (per-scene Spearman) weighs every scene alike; on raw
+    SSIM the scenes whose renders lie far apart would decide the trees.
     """
-    out = _demean(y, groups)
-    for g in groups:
-        out[g] /= out[g].std() + 1e-3
+    t = np.zeros(len(y))
+    for sc in np.unique(scenes):
+        q = scenes == sc
+        t[q] = (y[q] - y[q].mean()) / (y[q].std() + 1e-3)
+    return t
+
+
+def _scene_mean(f, scenes):
+    out = np.zeros(len(f))
+    for sc in np.unique(scenes):
+        q = scenes == sc
+        out[q] = f[q].mean()
     return out
 
 
-def _fit_tree(bins, edges, r, depth, min_leaf):
-    """One least-squares regression tree on binned features (histogram splits).
+#: trees fitted between two updates of the scene offsets (:func:`fit_hgb`)
+CHUNK = 10
 
-    Returns the node arrays ``feature, threshold, left, right, value`` (a leaf
-    has feature -1 and points to itself; go left where ``x < threshold``).
+
+def fit_hgb(x, y, scenes, seed=MASTER_SEED, fixed_effects=True, **params):
+    """Gradient boosting (scikit-learn's HistGradientBoostingRegressor) within scenes.
+
+    The target is SSIM standardised within each scene (:func:`scene_target`).
+    With ``fixed_effects`` every scene may keep its own offset: every
+    :data:`CHUNK` trees the boosting goes on (``warm_start``) against ``t +
+    mean_s F``, so its residuals are ``t - (F - mean_s F)``, the within-scene
+    errors only.  Without it the trees must also bring every scene's mean to
+    0, i.e. explain from one image what differs between scenes, which they
+    cannot and which the ranking within a scene does not need.
     """
-    n, d = bins.shape
-    feature, threshold, left, right, value = [], [], [], [], []
-
-    def leaf(idx):
-        feature.append(-1), threshold.append(0.0), value.append(float(r[idx].mean()))
-        left.append(len(feature) - 1), right.append(len(feature) - 1)
-        return len(feature) - 1
-
-    def build(idx, level):
-        if level == depth or len(idx) < 2 * min_leaf:
-            return leaf(idx)
-        rb, bi = r[idx], bins[idx]
-        flat = (np.arange(d)[None, :] * N_BINS + bi).ravel()
-        s_ = np.bincount(flat, np.repeat(rb, d), d * N_BINS).reshape(d, N_BINS)
-        c_ = np.bincount(flat, None, d * N_BINS).reshape(d, N_BINS)
-        cs, cc = np.cumsum(s_, 1)[:, :-1], np.cumsum(c_, 1)[:, :-1]
-        ok = (cc >= min_leaf) & (len(rb) - cc >= min_leaf)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            gain = np.where(ok, cs ** 2 / cc + (rb.sum() - cs) ** 2 / (len(rb) - cc), -np.inf)
-        j, b = np.unravel_index(np.argmax(gain), gain.shape)
-        if not np.isfinite(gain[j, b]):
-            return leaf(idx)
-        me = len(feature)
-        feature.append(int(j)), threshold.append(float(edges[j, b])), value.append(0.0)
-        left.append(-1), right.append(-1)
-        left[me] = build(idx[bi[:, j] <= b], level + 1)
-        right[me] = build(idx[bi[:, j] > b], level + 1)
-        return me
-
-    build(np.arange(n), 0)
-    return feature, threshold, left, right, value
+    from sklearn.ensemble import HistGradientBoostingRegressor
+    p = {**HGB, **params}
+    t = scene_target(y, scenes)
+    if not fixed_effects:
+        est = HistGradientBoostingRegressor(**p, random_state=seed, early_stopping=False)
+        return est.fit(x, t)
+    total = p.pop("max_iter")
+    est = HistGradientBoostingRegressor(**p, max_iter=CHUNK, random_state=seed,
+                                        early_stopping=False, warm_start=True)
+    est.fit(x, t)
+    while est.max_iter < total:
+        offset = _scene_mean(est.predict(x), scenes)
+        est.set_params(max_iter=min(total, est.max_iter + CHUNK))
+        est.fit(x, t + offset)
+    return est
 
 
-def boost(x, y, scenes, depth, min_leaf, n_trees=N_TREES, seed=MASTER_SEED) -> dict:
-    """Gradient-boosted regression trees fitted within scenes (the node arrays, unscaled).
+def export_trees(est) -> dict:
+    """The fitted trees as NumPy node arrays for :func:`holo2d.metrics.hiq.predict_trees`.
 
-    Boosting on the within-scene residuals ``t - (F - mean_s F)``, ``t`` the
-    SSIM standardised within each scene (:func:`scene_target`; fixed effects
-    per scene: what the extractions of one scene share does not enter, the
-    model learns how they differ, every scene weighing alike), trees of
-    ``depth`` with leaves of at least ``min_leaf`` renders on features binned
-    at their quantiles, each on a random 70 % of the renders.
+    scikit-learn sends ``x <= t`` left; the predictor sends ``x < t`` left,
+    so thresholds become ``nextafter(t, +inf)``.  Leaf values already carry
+    the learning rate; the baseline goes into the intercept.
+    """
+    trees = [p[0].nodes for p in est._predictors]
+    width = max(len(t) for t in trees)
+    arr = {k: np.zeros((len(trees), width), tp) for k, tp in
+           (("feature", np.int64), ("threshold", np.float64), ("left", np.int64),
+            ("right", np.int64), ("value", np.float64))}
+    depth = 0
+    for i, t in enumerate(trees):
+        n = len(t)
+        leaf = t["is_leaf"].astype(bool)
+        arr["feature"][i, :n] = np.where(leaf, -1, t["feature_idx"])
+        arr["threshold"][i, :n] = np.nextafter(t["num_threshold"], np.inf)
+        arr["left"][i, :n] = np.where(leaf, np.arange(n), t["left"])
+        arr["right"][i, :n] = np.where(leaf, np.arange(n), t["right"])
+        arr["value"][i, :n] = np.where(leaf, t["value"], 0.0)
+        arr["feature"][i, n:] = -1
+        depth = max(depth, int(t["depth"].max()))
+    return {**arr, "rate": np.float64(1.0), "depth": np.int64(depth),
+            "baseline": np.float64(np.ravel(est._baseline_prediction)[0])}
+
+
+def fit_model(x, y, scenes, columns, seed=MASTER_SEED, **params) -> dict:
+    """The shipped form: exported trees over the chosen feature columns, scaled to SSIM.
+
+    ``hiq = gain F + intercept``, ``F`` the trees' sum, the least-squares fit
+    of SSIM over the training renders (the trees rank within scenes; the
+    scale makes the values read as SSIM estimates).
     """
     from holo2d.metrics.hiq import predict_trees
-
-    edges = np.quantile(x, np.linspace(0, 1, N_BINS + 1)[1:-1], axis=0).T
-    bins = np.stack([np.searchsorted(edges[j], x[:, j], side="left") for j in
-                     range(x.shape[1])], axis=1)
-    # x < edges[j, b]  <=>  searchsorted(edges[j], x, 'left') <= b
-    groups = [np.flatnonzero(scenes == s) for s in np.unique(scenes)]
-    yd = scene_target(y, groups)
-    f = np.zeros(len(y))
-    rng = np.random.default_rng(seed)
-    width = 2 ** (depth + 1) - 1
-    arrays = {k: np.zeros((n_trees, width), t) for k, t in
-              (("feature", np.int64), ("threshold", np.float64), ("left", np.int64),
-               ("right", np.int64), ("value", np.float64))}
-    for t in range(n_trees):
-        r = yd - _demean(f, groups)
-        sub = rng.random(len(y)) < SUBSAMPLE
-        tree = _fit_tree(bins[sub], edges, r[sub], depth, min_leaf)
-        for k, v in zip(("feature", "threshold", "left", "right", "value"), tree):
-            arrays[k][t, :len(v)] = v
-        one = {k: a[t:t + 1] for k, a in arrays.items()}
-        f += LEARNING_RATE * predict_trees(x, {**one, "rate": 1.0, "depth": depth})
-    return {**arrays, "rate": np.float64(LEARNING_RATE), "depth": np.int64(depth)}
-
-
-def fit_model(x, y, scenes, depth=DEPTH, min_leaf=MIN_LEAVES[0], n_trees=N_TREES,
-              seed=MASTER_SEED, members=N_MEMBERS) -> dict:
-    """The hiq model: ``members`` boosted models (:func:`boost`) averaged, scaled to SSIM.
-
-    Member ``i`` boosts with seed ``1000 seed + i``; their trees are stored
-    together with the learning rate divided by ``members``, so that the sum
-    of all trees is the members' mean ``F``.  Then ``hiq = gain F +
-    intercept``, the least-squares fit of SSIM over all renders.
-    """
-    from holo2d.metrics.hiq import predict_trees
-
-    parts = [boost(x, y, scenes, depth, min_leaf, n_trees, 1000 * seed + i)
-             for i in range(members)]
-    model = {k: np.concatenate([p[k] for p in parts]) for k in
-             ("feature", "threshold", "left", "right", "value")}
-    model.update(rate=np.float64(LEARNING_RATE / members), depth=np.int64(depth))
-    raw = predict_trees(x, model)
+    est = fit_hgb(x[:, columns], y, scenes, seed, **params)
+    model = export_trees(est)
+    raw = predict_trees(x[:, columns], model) + model["baseline"]
     gain, intercept = np.polyfit(raw, y, 1)
-    if gain <= 0:                      # never flip the within-scene order
+    if gain <= 0:
         gain, intercept = 1.0, float(y.mean() - raw.mean())
-    return {**model, "gain": np.float64(gain), "intercept": np.float64(intercept)}
-
-
-def folds_of(scenes, k, seed=MASTER_SEED):
-    """Scene ids split into ``k`` folds (whole scenes, shuffled by ``seed``)."""
-    ids = sorted(set(scenes))
-    order = np.random.default_rng(seed).permutation(len(ids))
-    return [set(np.array(ids)[order[i::k]]) for i in range(k)]
+    return {**model, "columns": np.asarray(columns, np.int64), "gain": np.float64(gain),
+            "intercept": np.float64(intercept + gain * model["baseline"])}
 
 
 def spearman(a, b) -> float:
     from scipy.stats import spearmanr
     ok = np.isfinite(a) & np.isfinite(b)
-    if ok.sum() < 3:
-        return float("nan")
+    if ok.sum() < 3 or np.ptp(a[ok]) == 0:
+        return float("nan") if ok.sum() < 3 else 0.0
     return float(spearmanr(a[ok], b[ok]).statistic)
 
 
-def compact(model) -> dict:
-    """The model with node indices as int16 (a tree has at most 2^(depth+1) - 1 nodes)."""
-    return {k: (v.astype(np.int16) if k in ("feature", "left", "right") else v)
-            for k, v in model.items()}
-
-
-def choose_min_leaf(x, y, scenes, seed=MASTER_SEED, k=4) -> int:
-    """The leaf size (of :data:`MIN_LEAVES`) with the best mean per-scene Spearman.
-
-    An inner cross-validation by scene on the training scenes only (``k``
-    folds, shuffled by ``MASTER_SEED + 1``), so that the held-out scenes of
-    :func:`cross_validate` never decide it.
-    """
-    from holo2d.metrics.hiq import predict
-
-    best, best_leaf = -np.inf, MIN_LEAVES[0]
-    folds = folds_of(scenes, k, seed=MASTER_SEED + 1)
-    for leaf in MIN_LEAVES:
-        rs = []
-        for held in folds:
-            te = np.isin(scenes, list(held))
-            p = predict(x[te], fit_model(x[~te], y[~te], scenes[~te], min_leaf=leaf, seed=seed))
-            rs += [spearman(p[scenes[te] == sc], y[te][scenes[te] == sc]) for sc in held]
-        r = float(np.nanmean(rs))
-        if r > best:
-            best, best_leaf = r, leaf
-    return best_leaf
-
-
-def svr_fit(x, y, c=100.0, eps=2.0, gamma=0.05):
-    """epsilon-SVR with RBF kernel, dual solved by L-BFGS-B (libsvm's problem).
-
-    The bias is absorbed into the kernel (``K + 1``), so the dual has only box
-    constraints ``0 <= alpha, alpha* <= C``; then ``rho = -sum(alpha - alpha*)``
-    and the model is an ordinary libsvm RBF model.
-    """
-    from scipy.optimize import minimize
-
-    n = x.shape[0]
-    d2 = np.sum(x ** 2, 1)[:, None] + np.sum(x ** 2, 1)[None, :] - 2 * x @ x.T
-    k = np.exp(-gamma * np.maximum(d2, 0)) + 1.0
-
-    def fun(v):
-        a, b = v[:n], v[n:]
-        beta = a - b
-        kb = k @ beta
-        f = 0.5 * beta @ kb - y @ beta + eps * (a.sum() + b.sum())
-        g = kb - y
-        return f, np.concatenate([g + eps, -g + eps])
-
-    res = minimize(fun, np.zeros(2 * n), jac=True, method="L-BFGS-B",
-                   bounds=[(0, c)] * (2 * n), options={"maxiter": 3000})
-    beta = res.x[:n] - res.x[n:]
-    keep = np.abs(beta) > 1e-6 * c
-    return {"coef": beta[keep], "sv": x[keep], "rho": float(-beta.sum()), "gamma": gamma}
-
-
-def svm_range(x):
-    """Feature minima and maxima for ``svm-scale -l -1 -u 1``."""
-    return x.min(axis=0), x.max(axis=0)
-
-
-def write_svr(path, model, fmin, fmax) -> None:
-    """The SVR as a libsvm model file and its ``svm-scale`` range file (``.range``)."""
-    lines = ["svm_type epsilon_svr", "kernel_type rbf", f"gamma {model['gamma']:g}",
-             "nr_class 2", f"total_sv {len(model['coef'])}", f"rho {model['rho']:.10g}", "SV"]
-    for c, sv in zip(model["coef"], model["sv"]):
-        lines.append(f"{c:.10g} " + " ".join(f"{i + 1}:{v:.8g}" for i, v in enumerate(sv)
-                                            if v != 0))
-    Path(path).write_text("\n".join(lines) + "\n", encoding="ascii")
-    rng = ["x", "-1 1"] + [f"{i + 1} {lo:.6f} {hi:.6f}" for i, (lo, hi) in
-                          enumerate(zip(fmin, fmax))]
-    Path(str(path) + ".range").write_text("\n".join(rng) + "\n", encoding="ascii")
-
-
-def brisque_scaled(bfeat, fmin, fmax):
-    """Features scaled as ``_svm_scale`` does (with the same roundings)."""
-    out = np.empty_like(bfeat)
-    for j in range(bfeat.shape[0]):
-        v = np.array([float(f"{t:f}") for t in bfeat[j]])
-        s_ = -1 + 2 * (v - fmin) / np.where(fmax > fmin, fmax - fmin, 1)
-        out[j] = [float(f"{t:g}") for t in s_]
-    return out
-
-
-def niqe_fit(gts):
-    """NIQE's pristine MVG of the ground truths (sharpest blocks, as train_niqe)."""
-    from holo2d.metrics.niqe import SHARPNESS, _nancov
-
-    x = np.vstack([g["niqe_feats"][g["sharpness"] > SHARPNESS * g["sharpness"].max()]
-                   for g in gts])
-    x = x[~np.isnan(x).any(axis=1)]
-    return x.mean(axis=0), _nancov(x)
-
-
-def niqe_score(feats, mu, cov):
-    """NIQE of one image from its block features (as holo2d.metrics.niqe)."""
-    from holo2d.metrics.niqe import _nancov
-    f = feats[~np.isnan(feats).any(axis=1)]
-    m = (cov + _nancov(f)) / 2.0
-    inv = np.linalg.pinv(m, rcond=max(m.shape) * np.finfo(np.float64).eps)
-    d = mu - f.mean(axis=0)
-    return float(np.sqrt(abs(d @ inv @ d)))
-
-
-# --------------------------------------------------------------------------- fit stage
-
-#: metric -> +1 where higher is better, -1 where lower is
-DIRECTION = {"hiq": 1, "niqe": -1, "brisque": -1, "aqi": 1, "seam": -1,
-             "niqe_synthetic": -1, "brisque_synthetic": -1}
-
-
-def fit_brisque(bfeat, ssim):
-    fmin, fmax = svm_range(bfeat)
-    x = brisque_scaled(bfeat, fmin, fmax)
-    return svr_fit(x, 100.0 * (1.0 - ssim)), fmin, fmax
-
-
-def predict_brisque(model, fmin, fmax, bfeat):
-    x = brisque_scaled(bfeat, fmin, fmax)
-    d2 = np.sum((model["sv"][None, :, :] - x[:, None, :]) ** 2, axis=2)
-    return np.exp(-model["gamma"] * d2) @ model["coef"] - model["rho"]
-
-
-def cross_validate(d, k, seed=MASTER_SEED, retrained=True):
-    """Held-out scores of the trained metrics: every scene rated by models not trained on it.
-
-    hiq's leaf size is chosen in each fold by an inner cross-validation on
-    that fold's training scenes (:func:`choose_min_leaf`); ``seed`` is the
-    boosting's; ``retrained=False`` leaves the retrained NIQE and BRISQUE out
-    (NaN).
-    """
-    from holo2d.metrics.hiq import predict
-
-    n = len(d["ssim"])
-    held = {key: np.full(n, np.nan) for key in ("hiq", "niqe_synthetic", "brisque_synthetic")}
-    fold_of, leaves = {}, {}
-    for i, test in enumerate(folds_of(d["scene"], k)):
-        te = np.isin(d["scene"], list(test))
-        tr = ~te
-        leaf = choose_min_leaf(d["features"][tr], d["ssim"][tr], d["scene"][tr], seed)
-        model = fit_model(d["features"][tr], d["ssim"][tr], d["scene"][tr], min_leaf=leaf,
-                          seed=seed)
-        held["hiq"][te] = predict(d["features"][te], model)
-        for sc in test:
-            fold_of[sc] = i
-        leaves[i] = leaf
-        if not retrained:
-            print(f"fold {i}: {len(test)} scenes, min leaf {leaf}", flush=True)
-            continue
-        mu, cov = niqe_fit([g for g in d["gt"] if g["scene"] not in test])
-        held["niqe_synthetic"][te] = [niqe_score(d["nfeat"][j], mu, cov)
-                                      for j in np.flatnonzero(te)]
-        svr, fmin, fmax = fit_brisque(d["bfeat"][tr], d["ssim"][tr])
-        held["brisque_synthetic"][te] = predict_brisque(svr, fmin, fmax, d["bfeat"][te])
-        print(f"fold {i}: {len(test)} scenes, min leaf {leaf}, {len(svr['coef'])} SVs",
-              flush=True)
-    return held, fold_of, leaves
-
-
-def per_scene(d, scores):
-    """Spearman of each metric (signed: 1 = the ranking of SSIM) in every scene."""
+def per_scene(scores, d, mask, sign=1):
+    """``{scene: Spearman(sign * score, SSIM)}`` over the scenes in ``mask``."""
     out = {}
-    for key, v in scores.items():
-        rs = {}
-        for sc in sorted(set(d["scene"])):
-            s_ = d["scene"] == sc
-            rs[sc] = DIRECTION[key] * spearman(v[s_], d["ssim"][s_])
-        out[key] = rs
+    for sc in np.unique(d["scene"][mask]):
+        q = mask & (d["scene"] == sc)
+        out[str(sc)] = spearman(sign * scores[q], d["ssim"][q])
     return out
 
 
-def plot(d, scores, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def summary(rs: dict) -> dict:
+    v = np.array(list(rs.values()), np.float64)
+    return {"scenes": int(v.size), "mean": float(np.nanmean(v)), "median": float(np.nanmedian(v)),
+            "min": float(np.nanmin(v)), "below_0.6": int(np.sum(v < 0.6))}
 
-    keys = list(scores)
-    fig, axes = plt.subplots(2, (len(keys) + 1) // 2, figsize=(4 * ((len(keys) + 1) // 2), 7.5),
-                             constrained_layout=True)
-    for ax, key in zip(axes.ravel(), keys):
-        ax.scatter(d["ssim"], scores[key], s=4, alpha=0.5)
-        ax.set_xlabel("SSIM against ground truth")
-        ax.set_ylabel(key + (" (lower better)" if DIRECTION[key] < 0 else ""))
-        ax.set_title(key + (" (held out)" if key in ("hiq", "niqe_synthetic",
-                                                      "brisque_synthetic") else ""))
-        if key == "aqi":
-            ax.set_yscale("log")
-    for ax in axes.ravel()[len(keys):]:
-        ax.set_visible(False)
-    fig.savefig(path, dpi=110)
+
+def held_out(d, mask, by, columns, seed=MASTER_SEED, **params):
+    """Every render of ``mask`` rated by a model fitted without its ``by`` group (LeaveOneGroupOut)."""
+    from sklearn.model_selection import LeaveOneGroupOut
+    idx = np.flatnonzero(mask)
+    pred = np.full(len(d["ssim"]), np.nan)
+    x = d["features"][:, columns]
+    for tr, te in LeaveOneGroupOut().split(idx, groups=d[by][idx]):
+        est = fit_hgb(x[idx[tr]], d["ssim"][idx[tr]], d["scene"][idx[tr]], seed, **params)
+        pred[idx[te]] = est.predict(x[idx[te]])
+    return pred
+
+
+def table(d, mask, preds: dict, by) -> dict:
+    """Per group of ``by``: each metric's per-scene Spearman summary."""
+    out = {}
+    for g in list(np.unique(d[by][mask])) + ["all"]:
+        q = mask & ((d[by] == g) if g != "all" else True)
+        out[str(g)] = {k: summary(per_scene(v, d, q, sign)) for k, (v, sign) in preds.items()}
+    return out
+
+
+def print_table(title, tab):
+    keys = list(next(iter(tab.values())))
+    print(f"\n{title}")
+    print(f"{'group':18s} {'scenes':>6s} " + " ".join(f"{k + ' mean/min/<0.6':>24s}" for k in keys))
+    for g, row in tab.items():
+        n = row[keys[0]]["scenes"]
+        print(f"{g:18s} {n:6d} " + " ".join(
+            f"{row[k]['mean']:10.3f} {row[k]['min']:7.3f} {row[k]['below_0.6']:5d}" for k in keys))
+
+
+def development_mask(d):
+    """The scenes that may be looked at: neither the final source nor the final camera family."""
+    return (d["source"] != FINAL_SOURCE) & (d["family"] != FINAL_CAMERA)
 
 
 def stage_fit(args) -> None:
+    """Leave-one-source-out and leave-one-camera-family-out figures on the development scenes."""
+    from holo2d.metrics.hiq import FEATURE_NAMES
     d = load_dataset(args.cache)
-    n_sc = len(set(d["scene"]))
-    print(f"{len(d['ssim'])} renders of {n_sc} scenes, {d['features'].shape[1]} features")
-    held, fold_of, leaves = cross_validate(d, args.folds, args.seed, not args.hiq_only)
-    scores = {"hiq": held["hiq"], "niqe": d["niqe"], "brisque": d["brisque"], "aqi": d["aqi"],
-              "seam": d["seam"], "niqe_synthetic": held["niqe_synthetic"],
-              "brisque_synthetic": held["brisque_synthetic"]}
-    rs = per_scene(d, scores)
-    print(f"{'metric':18s} {'mean':>6s} {'median':>6s} {'min':>6s} {'<0.6':>5s}")
-    summary = {}
-    for key, r in rs.items():
-        v = np.array(list(r.values()))
-        summary[key] = {"mean": float(np.nanmean(v)), "median": float(np.nanmedian(v)),
-                        "min": float(np.nanmin(v)), "below_0.6": int(np.sum(v < 0.6))}
-        print(f"{key:18s} {summary[key]['mean']:6.3f} {summary[key]['median']:6.3f} "
-              f"{summary[key]['min']:6.3f} {summary[key]['below_0.6']:5d}")
-    worst = sorted(rs["hiq"].items(), key=lambda t: t[1])[:5]
-    print("worst hiq scenes:", ", ".join(f"{a} {b:.2f}" for a, b in worst))
+    dev = development_mask(d)
+    print(f"{dev.sum()} development renders of {len(np.unique(d['scene'][dev]))} scenes "
+          f"({len(d['ssim'])} renders cached, the final set not looked at)")
+    variants = {name: group_columns(FEATURE_NAMES, groups) for name, groups in
+                VARIANTS.items()} if args.variants else {"hiq": group_columns(FEATURE_NAMES, SHIPPED)}
+    report = {}
+    for name, cols in variants.items():
+        for by in ("source", "family"):
+            pred = held_out(d, dev, by, cols)
+            tab = table(d, dev, {name: (pred, 1), "reprojection": (d["reprojection"], 1),
+                                 "niqe": (d["niqe"], -1)}, by)
+            print_table(f"{name} ({len(cols)} features), leave one {by} out", tab)
+            report[f"{name}/{by}"] = tab
     if args.report:
-        Path(args.report).write_text(json.dumps(
-            {"renders": len(d["ssim"]), "scenes": n_sc, "folds": args.folds,
-             "seed": args.seed, "min_leaf_of_fold": leaves,
-             "summary": summary, "per_scene": rs, "fold_of": fold_of}, indent=1) + "\n")
-    if args.plot:
-        plot(d, scores, args.plot)
-    if args.write:
-        leaf = choose_min_leaf(d["features"], d["ssim"], d["scene"], args.seed)
-        model = fit_model(d["features"], d["ssim"], d["scene"], min_leaf=leaf, seed=args.seed)
-        from holo2d.metrics.hiq import FEATURE_NAMES
-        np.savez_compressed(DATA / "hiq_model.npz", names=np.array(FEATURE_NAMES),
-                            **compact(model))
-        print(f"wrote hiq_model.npz ({N_MEMBERS} x {N_TREES} trees of depth {DEPTH}, "
-              f"min leaf {leaf} by an inner CV on all scenes)")
-    if args.write_retrained:
-        mu, cov = niqe_fit(d["gt"])
-        np.savez(DATA / "niqe_synthetic.npz", mu_pris_param=mu, cov_pris_param=cov)
-        svr, fmin, fmax = fit_brisque(d["bfeat"], d["ssim"])
-        write_svr(DATA / "brisque_synthetic.model", svr, fmin, fmax)
-        print(f"wrote niqe_synthetic.npz, brisque_synthetic.model ({len(svr['coef'])} SVs)")
+        write_report(args.report, "development", report)
 
+
+def write_report(path, section, data) -> None:
+    """Put ``data`` under ``section`` of the JSON report at ``path`` (the other sections kept)."""
+    path = Path(path)
+    old = json.loads(path.read_text()) if path.exists() else {}
+    old[section] = data
+    path.write_text(json.dumps(old, indent=1) + "\n")
+
+
+
+#: feature sets compared on the development folds (``fit --variants``)
+VARIANTS = {"all": tuple(GROUPS), "no_nss": ("seam", "sharpness", "ghost", "detail", "noise"),
+            "core": ("seam", "sharpness", "ghost"),
+            "core_detail": ("seam", "sharpness", "ghost", "detail")}
+#: the feature set of the shipped model (chosen on the development folds)
+SHIPPED = VARIANTS["all"]
+
+
+def stage_final(args) -> None:
+    """The shipped model: fitted on every development scene, rated once on the final test set."""
+    from holo2d.metrics.hiq import FEATURE_NAMES, predict
+    d = load_dataset(args.cache)
+    dev = development_mask(d)
+    cols = group_columns(FEATURE_NAMES, SHIPPED)
+    model = fit_model(d["features"][dev], d["ssim"][dev], d["scene"][dev], cols)
+    model["columns"] = np.asarray(cols, np.int64)
+    pred = predict(d["features"], model)
+    preds = {"hiq": (pred, 1), "reprojection": (d["reprojection"], 1), "niqe": (d["niqe"], -1)}
+    if args.old_model:
+        with np.load(args.old_model) as f:
+            old = {k: np.array(f[k]) for k in f.files}
+        preds["previous hiq"] = (predict(d["features"], old), 1)
+    parts = {"final source (cells), other cameras": (d["source"] == FINAL_SOURCE) & (d["family"] != FINAL_CAMERA),
+             "final camera (hex-inverted), other sources": (d["family"] == FINAL_CAMERA) & (d["source"] != FINAL_SOURCE),
+             "both": (d["family"] == FINAL_CAMERA) & (d["source"] == FINAL_SOURCE),
+             "final set": ~dev}
+    report = {"development_renders": int(dev.sum()), "final_renders": int((~dev).sum())}
+    for name, q in parts.items():
+        tab = table(d, q, preds, "source")
+        print_table(f"{name}: {len(np.unique(d['scene'][q]))} scenes", tab)
+        report[name] = tab
+    per = per_scene(pred, d, ~dev)
+    worst = sorted(per.items(), key=lambda t: t[1])[:5]
+    print("lowest final scenes:", ", ".join(f"{a} {b:.2f}" for a, b in worst))
+    report["final_per_scene"] = per
+    if args.report:
+        write_report(args.report, "final", report)
+    if args.write:
+        np.savez_compressed(DATA / "hiq_model.npz", names=np.array(FEATURE_NAMES),
+                            **{k: (v.astype(np.int16) if k in ("feature", "left", "right") else v)
+                               for k, v in model.items()})
+        print(f"wrote hiq_model.npz: {model['feature'].shape[0]} trees of depth <= "
+              f"{int(model['depth'])} on {len(cols)} features")
+
+
+
+REAL = Path(os.environ.get("HOLO2D_REAL_DATA", ROOT.parent.parent / "shared" / "data" / "real"))
+
+
+def stage_check(args) -> None:
+    """georgiev_253a at 1080 lines: hiq and NIQE of the default, DAPBe and single patch sizes.
+
+    The capture's dominant patch size is about 9 px (source.json: the content
+    of a micro-image recurs 9 px further in the next); single-focus outputs
+    at patch sizes away from it should rate lower (Spearman of hiq with
+    ``-|M - 9|`` over SSPBe and SSPe), and the default above SSPBe M=14 and
+    SSPe M=9.
+    """
+    import holo2d
+    from holo2d import api
+    from holo2d.camera import Camera
+    from holo2d.methods import DEFAULT
+    from holo2d.metrics import hiq, niqe, reprojection_score
+    folder = REAL / "georgiev_253a"
+    src = json.loads((folder / "source.json").read_text())
+    cam = Camera(pitch_x=src["pitch_x"], pitch_y=src["pitch_y"], offset_x=src["offset_x"],
+                 offset_y=src["offset_y"], rotation=src["rotation_deg"], inverted=src["inverted"])
+    lf = holo2d.prepare(folder / src["file"], cam)
+    rows = [("default", DEFAULT, None), ("dapbe", "dapbe", None)]
+    rows += [(f"sspbe-M{m}", "sspbe", m) for m in (6, 9, 12, 14)]
+    rows += [(f"sspe-M{m}", "sspe", m) for m in (6, 9, 12, 14)]
+    out = {}
+    for tag, method, patch in rows:
+        img = api.render(lf, method, patch=patch, height=1080).image
+        out[tag] = {"hiq": hiq(img), "niqe": niqe(img), "reprojection": reprojection_score(img, lf)}
+        print(f"{tag:12s} hiq {out[tag]['hiq']:.3f}  reprojection {out[tag]['reprojection']:.3f}"
+              f"  NIQE {out[tag]['niqe']:.2f}", flush=True)
+    for kind in ("sspbe", "sspe"):
+        tags = [t for t in out if t.startswith(kind + "-")]
+        target = [-abs(float(t.split("M")[1]) - 9) for t in tags]
+        for metric, sign in (("hiq", 1), ("reprojection", 1), ("niqe", -1)):
+            r = spearman(sign * np.array([out[t][metric] for t in tags]), np.array(target))
+            print(f"{kind} patch sizes, Spearman of {metric} with -|M - 9|: {r:.2f}")
+    for metric in ("hiq", "reprojection"):
+        ok = out["default"][metric] > max(out["sspbe-M14"][metric], out["sspe-M9"][metric])
+        print(f"{metric}: default above SSPBe M=14 and SSPe M=9: {ok}")
+
+
+# --------------------------------------------------------------------------- command line
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("stage", choices=["render", "features", "fit", "all"])
-    p.add_argument("--cache", default="/tmp/holo2d-hiq")
-    p.add_argument("--limit", type=int, default=0, help="only the first N scenes")
-    p.add_argument("--write-scenes", action="store_true",
-                   help="regenerate hiq_scenes.json from the master seed")
-    p.add_argument("--reverse", action="store_true",
-                   help="features: take the scenes last first (a second process meets the first)")
-    p.add_argument("--folds", type=int, default=5)
-    p.add_argument("--write", action="store_true", help="write the shipped hiq model")
-    p.add_argument("--write-retrained", action="store_true",
-                   help="write the shipped retrained NIQE and BRISQUE models")
-    p.add_argument("--seed", type=int, default=MASTER_SEED, help="the boosting's seed")
-    p.add_argument("--hiq-only", action="store_true",
-                   help="fit: cross-validate hiq only (no retrained NIQE/BRISQUE)")
-    p.add_argument("--report", help="write the cross-validation figures as JSON")
-    p.add_argument("--plot", help="write the metric-vs-SSIM plot (PNG)")
+    p.add_argument("stage", choices=["data", "reproject", "fit", "final", "check", "all"])
+    p.add_argument("--cache", default=CACHE)
+    p.add_argument("--limit", type=int, default=0, help="data: only the first N scenes")
+    p.add_argument("--parts", type=int, default=1, help="data: split the scenes into N parts ...")
+    p.add_argument("--part", type=int, default=0, help="... and do this one (parallel runs)")
+    p.add_argument("--write", action="store_true", help="final: write the shipped model")
+    p.add_argument("--report", help="fit/final: write the figures as JSON")
+    p.add_argument("--variants", action="store_true", help="fit: compare the feature sets")
+    p.add_argument("--old-model", help="final: also rate with this model file (the previous one)")
     args = p.parse_args(argv)
-    if args.stage in ("render", "all"):
-        stage_render(args)
-    if args.stage in ("features", "all"):
-        stage_features(args)
+    if args.stage in ("data", "all"):
+        stage_data(args)
+    if args.stage in ("reproject", "all"):
+        stage_reproject(args)
     if args.stage in ("fit", "all"):
         stage_fit(args)
+    if args.stage in ("final", "all"):
+        stage_final(args)
+    if args.stage in ("check", "all"):
+        stage_check(args)
     return 0
 
 
