@@ -265,7 +265,8 @@ def choose_by_consistency(img_lo, var_lo, w_lo, img_hi, var_hi, w_hi):
 def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediates: bool = False,
          template_sizes=None, spread: float = SPREAD, lens_aperture: bool = True, subpixel: bool = True, regularise: bool = True,
          edges: bool = True, patch_map=None, edge: float = EDGE, truncate: float = TRUNCATE,
-         lens_types=None, type_tau: float = TYPE_TAU, type_spread: float = TYPE_SPREAD):
+         lens_types=None, type_tau: float = TYPE_TAU, type_spread: float = TYPE_SPREAD,
+         type_deconvolve: bool = True):
     """Robust Patch Blending: an all-in-focus 2D image (docs/rpbe.md).
 
     Parameters
@@ -296,6 +297,14 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
         micro-image is on a depth edge (R6).
     truncate : float
         The blending kernel's reach in units of its spread (R5).
+    lens_types : bool, optional
+        Use the camera's lens types (docs/rpbe.md T1-T3); default: when it
+        has more than one.
+    type_tau, type_spread : float
+        T1's blur tolerance and T2's spread on multi-focus cameras.
+    type_deconvolve : bool
+        T3: undo each micro-image's type blur at its patch size
+        (:func:`holo2d.render.lens_types.deconvolve`) before blending.
 
     Returns
     -------
@@ -310,7 +319,7 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
     """
     from holo2d.aperture import radial_gain
     from holo2d.patches import disparity, estimator, optimise_patch_sizes, similarity_map
-    from holo2d.render.lens_types import resolve as resolve_types, type_weights
+    from holo2d.render.lens_types import deconvolve, resolve as resolve_types, type_weights
     from holo2d.render.projection import project_blend, project_blend_edges
 
     pov = (float(pov[0]), float(pov[1]))
@@ -352,6 +361,8 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
         if table[:int(reach / step) + 2].min() >= FLAT_GAIN:
             gain = None
     lo, hi, on_edge = edge_patch_maps(ps, edge) if edges else (ps, ps, np.zeros(ps.shape, bool))
+    if use_types and type_deconvolve:
+        lf = deconvolve(lf, ps)
 
     # clip: the lens-gain correction (R4) may lift a sample a hair above full scale
     if not on_edge.any():
