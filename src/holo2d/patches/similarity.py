@@ -173,10 +173,22 @@ def luminance(lf: LightField) -> np.ndarray:
     return (data.astype(np.float64) @ w).astype(np.float32)
 
 
-def _neighbour_deltas(camera) -> np.ndarray:
-    """Centre-to-centre vectors ``Delta`` (image x, y) of up, down, left, right."""
+#: row offsets of the four neighbours of each ring (see :func:`_neighbour_deltas`)
+_RING_ROWS = {1: (-1, 1, 0, 0), 2: (-1, 1, -1, 1)}
+
+
+def _neighbour_deltas(camera, ring: int = 1) -> np.ndarray:
+    """Centre-to-centre vectors ``Delta`` (image x, y) of up, down, left, right.
+
+    ``ring=2`` (hexagonal grids): the four second-ring neighbours one row up
+    or down and one and a half pitches aside, ``sqrt(3)`` pitches away:
+    up-left, down-right, up-right, down-left.  On a camera with three lens
+    types they are of the reference's own type (SPEC §2).
+    """
     px, py = camera.pitch_x, camera.pitch_y
-    if camera.grid == "hex":
+    if ring == 2:
+        grid = np.array([[-1.5 * px, -py], [1.5 * px, py], [1.5 * px, -py], [-1.5 * px, py]])
+    elif camera.grid == "hex":
         grid = np.array([[-px / 2, -py], [px / 2, py], [-px, 0.0], [px, 0.0]])
     else:
         grid = np.array([[0.0, -py], [0.0, py], [-px, 0.0], [px, 0.0]])
@@ -185,8 +197,11 @@ def _neighbour_deltas(camera) -> np.ndarray:
     return grid @ rot.T
 
 
-def neighbours(lf: LightField) -> np.ndarray:
+def neighbours(lf: LightField, ring: int = 1) -> np.ndarray:
     """Index ``(l', k')`` of the up, down, left and right neighbour of each micro-image.
+
+    ``ring=2``: the second-ring neighbours of a hexagonal grid instead
+    (:func:`_neighbour_deltas`).
 
     Returns
     -------
@@ -200,20 +215,21 @@ def neighbours(lf: LightField) -> np.ndarray:
     c = np.asarray(lf.centres, np.float64)
     L, K = lf.grid_shape
     cam = lf.camera
-    deltas = _neighbour_deltas(cam)
+    deltas = _neighbour_deltas(cam, ring)
     tol = 0.25 * min(cam.pitch_x, cam.pitch_y)
-    padded = np.full((L + 2, K + 2, 2), np.inf)
-    padded[1:-1, 1:-1] = c
+    reach = ring   # columns searched either side
+    padded = np.full((L + 2, K + 2 * reach, 2), np.inf)
+    padded[1:-1, reach:reach + K] = c
     ll, kk = np.meshgrid(np.arange(L), np.arange(K), indexing="ij")
     out = np.full((L, K, 4, 2), -1, np.int32)
-    for a, dl in enumerate((-1, 1, 0, 0)):
+    for a, dl in enumerate(_RING_ROWS[ring]):
         target = c + deltas[a]
         best = np.full((L, K), np.inf)
         best_k = np.zeros((L, K), np.intp)
-        for dk in (-1, 0, 1):
+        for dk in range(-reach, reach + 1):
             if dl == 0 and dk == 0:
                 continue
-            cand = padded[1 + dl:1 + dl + L, 1 + dk:1 + dk + K]
+            cand = padded[1 + dl:1 + dl + L, reach + dk:reach + dk + K]
             with np.errstate(invalid="ignore"):
                 dist = np.hypot(*(cand - target).transpose(2, 0, 1))
             better = dist < best
@@ -257,11 +273,15 @@ class LookupGeometry(NamedTuple):
     line_dir: np.ndarray
 
 
-def lookup_geometry(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> LookupGeometry:
+def lookup_geometry(lf: LightField, pov=(0.0, 0.0), template_sizes=None,
+                    ring: int = 1) -> LookupGeometry:
     """Positions of the templates and search patches of the lookups (§4.2.2.1).
 
     The grid is regular, so this is computed once for all micro-images; see
-    the module docstring for the rules.
+    the module docstring for the rules.  ``ring=2``: the lookups into the
+    second-ring neighbours (:func:`_neighbour_deltas`), whose search patch
+    moves ``sqrt(3)`` samples per unit of ``q``, so that ``q`` is still the
+    patch size.
 
     Examples
     --------
@@ -295,7 +315,7 @@ def lookup_geometry(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> Look
     ox, oy = cam.patch_offset(pov)
     sgn = 1.0 if inverted else -1.0
     mu = np.asarray(cam.mu, np.float64)
-    e = _neighbour_deltas(cam) / mu
+    e = _neighbour_deltas(cam, ring) / mu
     n_s = len(sizes)
     R = 4 * n_s
     qcap = max(nx, ny)
@@ -356,7 +376,8 @@ def lookup_geometry(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> Look
                           search_box, template_box, line_axis, line_dir)
 
 
-def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> np.ndarray:
+def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None,
+                   ring: int = 1) -> np.ndarray:
     """The similarity map ``Sim(k, l, r, q)`` of thesis Eq. 12 (§4.2.2.1).
 
     For every micro-image, the NCC (Eq. 9-11) between the template at its
@@ -375,6 +396,12 @@ def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> np.nd
     template_sizes : sequence of int, optional
         The template sizes ``p``; default the thesis's {7, 11, 15, 23} scaled
         to the micro-image size (:func:`scaled_template_sizes`).
+    ring : {1, 2}
+        1: the four adjacent neighbours (the thesis's); 2, hexagonal grids
+        only: the four second-ring neighbours ``sqrt(3)`` pitches away
+        (beyond the thesis: on a three-type multi-focus camera they are of the
+        reference's own lens type, so both patches are equally blurred;
+        docs/rpbe.md T4).
 
     Returns
     -------
@@ -410,7 +437,10 @@ def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> np.nd
     if data.dtype != np.float32:
         data = data.astype(np.float32)
     weights = _luma_weights(data.shape[-1])
-    geometry = _kernel_geometry(lf, pov, template_sizes)
+    if ring not in (1, 2) or (ring == 2 and lf.camera.grid != "hex"):
+        raise InputError(f"ring must be 1, or 2 on a hexagonal grid; got {ring!r} on a "
+                         f"{lf.camera.grid} grid")
+    geometry = _kernel_geometry(lf, pov, template_sizes, ring)
     valid = geometry[4]   # (R, Q): one series of Q lookups per template and neighbour
     L, K = lf.grid_shape
     out = np.empty((L, K) + valid.shape, np.float32)
@@ -424,7 +454,7 @@ def similarity_map(lf: LightField, pov=(0.0, 0.0), template_sizes=None) -> np.nd
 _GEOMETRY: dict = {}
 
 
-def _kernel_geometry(lf: LightField, pov, template_sizes) -> tuple:
+def _kernel_geometry(lf: LightField, pov, template_sizes, ring: int = 1) -> tuple:
     """:func:`neighbours` and :func:`lookup_geometry` as the compiled kernel takes them:
     ``(nbr, template, shift_int, shift_frac, valid, n_sizes, search_box, template_box,
     line_axis, line_dir)``.
@@ -435,15 +465,15 @@ def _kernel_geometry(lf: LightField, pov, template_sizes) -> tuple:
     """
     key = None
     if template_sizes is None:
-        key = (lf.camera, lf.samples, lf.centres.tobytes(), tuple(float(p) for p in pov))
+        key = (lf.camera, lf.samples, lf.centres.tobytes(), tuple(float(p) for p in pov), ring)
         try:
             if key in _GEOMETRY:
                 return _GEOMETRY[key]
         except TypeError:   # a camera with unhashable fields: computed every time
             key = None
-    geo = lookup_geometry(lf, pov, template_sizes)
+    geo = lookup_geometry(lf, pov, template_sizes, ring)
     c = np.ascontiguousarray
-    args = (c(neighbours(lf), np.int32), c(geo.template, np.int64), c(geo.shift_int, np.int64),
+    args = (c(neighbours(lf, ring), np.int32), c(geo.template, np.int64), c(geo.shift_int, np.int64),
             c(geo.shift_frac, np.float64), c(geo.valid).view(np.uint8), len(geo.sizes),
             c(geo.search_box, np.int64), c(geo.template_box, np.int64),
             c(geo.line_axis, np.int64), c(geo.line_dir, np.int64))

@@ -16,7 +16,11 @@ Rendering uses this twice (docs/rpbe.md, "Multi-focus cameras"):
   blurred by a disc of at most :data:`DECONV_MAX` samples at its patch size
   (between two foci, or beyond the nearest and farthest focus, where no
   type is sharp) is Wiener-deconvolved by that disc before it is blended;
-* **depth from the sharp types**: see :mod:`holo2d.render.rpbe`.
+* **same-type matching** (:func:`with_same_type_lookups`): beyond the
+  nearest focus every type is blurred, each differently, and the adjacent
+  micro-images (all of other types) match poorly; the second-ring
+  neighbours, ``sqrt(3)`` pitches away, are of the reference's own type,
+  equally blurred, and their lookups join the estimator there.
 """
 from __future__ import annotations
 
@@ -26,7 +30,8 @@ from holo2d.camera import LightField
 from holo2d.errors import InputError
 
 __all__ = ["focus_map", "type_weights", "has_lens_types", "resolve", "disc_otf", "deconvolve",
-           "TAU", "DECONV_NSR", "DECONV_MAX"]
+           "beyond_foci", "same_type_ring", "with_same_type_lookups", "TAU", "DECONV_NSR",
+           "DECONV_MAX"]
 
 #: the blur (sensor samples) beyond the sharpest type's at which a type's weight falls to
 #: exp(-1/2)
@@ -214,3 +219,69 @@ def deconvolve(lf: LightField, patch_size, nsr: float = DECONV_NSR,
         for j, (ys, xs, py, px, ch, cw) in enumerate(cells):
             out[ys, xs] = np.clip(res[j, py:py + ch, px:px + cw], lo, hi)
     return light_field(out if lf.image.ndim == 3 else out[..., 0], lf.camera)
+
+
+def same_type_ring(lf: LightField) -> bool:
+    """The second-ring neighbours of every micro-image are of its own lens type.
+
+    True for three types on the three sub-lattices of a hexagonal grid (the
+    Raytrix arrangement, SPEC §2); then
+    :func:`holo2d.patches.similarity_map` with ``ring=2`` matches equally
+    blurred micro-images.
+    """
+    from holo2d.patches.similarity import neighbours
+
+    if lf.camera.grid != "hex" or not has_lens_types(lf):
+        return False
+    nb = neighbours(lf, ring=2)
+    ok = nb[..., 0] >= 0
+    if not ok.any():
+        return False
+    t = lf.lens_types
+    other = t[np.where(ok, nb[..., 0], 0), np.where(ok, nb[..., 1], 0)]
+    return bool(np.all(other[ok] == np.broadcast_to(t[..., None], other.shape)[ok]))
+
+
+def beyond_foci(lf: LightField, patch_size, tau: float = TAU) -> np.ndarray:
+    """``(L, K)`` bool: the patch size lies more than ``tau`` below the nearest focus.
+
+    There every type is blurred by more than ``tau`` samples (SPEC §2), and
+    the scene is far enough that the same-type lookups, whose disparity is
+    ``sqrt(3) PS`` samples, stay inside the micro-image.
+    """
+    foci = np.array([t.focus_patch for t in lf.camera.lens_types], np.float64)
+    return np.asarray(patch_size, np.float64) < foci.min() - float(tau)
+
+
+def with_same_type_lookups(lf: LightField, sim: np.ndarray, theta: np.ndarray, where,
+                           pov=(0.0, 0.0), template_sizes=None) -> np.ndarray:
+    """The estimator (thesis Eq. 16) with the same-type lookups added at ``where``.
+
+    At the micro-images ``where`` (e.g. :func:`beyond_foci`), the 16
+    series of the adjacent neighbours (``sim``) and the 16 of the
+    second-ring neighbours (``similarity_map(..., ring=2)``, of the same
+    lens type when :func:`same_type_ring`) are merged into one estimator;
+    elsewhere ``theta`` is kept.  Nothing changes where the second ring is
+    not of the reference's type.
+
+    Returns
+    -------
+    (L, K, Q') float64 array, ``Q'`` the longer of the two series (NaN-padded)
+    """
+    from holo2d.patches import estimator, similarity_map
+
+    where = np.asarray(where, bool)
+    if not where.any() or not same_type_ring(lf):
+        return theta
+    sim2 = similarity_map(lf, pov, template_sizes, ring=2)
+    Q = max(sim.shape[-1], sim2.shape[-1])
+
+    def pad(a):
+        if a.shape[-1] == Q:
+            return a
+        return np.concatenate([a, np.full(a.shape[:-1] + (Q - a.shape[-1],), np.nan, a.dtype)], -1)
+
+    out = pad(np.asarray(theta, np.float64))
+    both = np.concatenate([pad(sim[where]), pad(sim2[where])], axis=-2)
+    out[where] = estimator(both)
+    return out

@@ -266,7 +266,7 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
          template_sizes=None, spread: float = SPREAD, lens_aperture: bool = True, subpixel: bool = True, regularise: bool = True,
          edges: bool = True, patch_map=None, edge: float = EDGE, truncate: float = TRUNCATE,
          lens_types=None, type_tau: float = TYPE_TAU, type_spread: float = TYPE_SPREAD,
-         type_deconvolve: bool = True):
+         type_deconvolve: bool = True, type_same: bool = True):
     """Robust Patch Blending: an all-in-focus 2D image (docs/rpbe.md).
 
     Parameters
@@ -305,6 +305,10 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
     type_deconvolve : bool
         T3: undo each micro-image's type blur at its patch size
         (:func:`holo2d.render.lens_types.deconvolve`) before blending.
+    type_same : bool
+        T4: where the first estimate lies beyond the nearest focus (every
+        type blurred), match against the same-type neighbours as well
+        (:func:`with_same_type_lookups`).
 
     Returns
     -------
@@ -319,7 +323,8 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
     """
     from holo2d.aperture import radial_gain
     from holo2d.patches import disparity, estimator, optimise_patch_sizes, similarity_map
-    from holo2d.render.lens_types import deconvolve, resolve as resolve_types, type_weights
+    from holo2d.render.lens_types import (beyond_foci, deconvolve, resolve as resolve_types,
+                                          type_weights, with_same_type_lookups)
     from holo2d.render.projection import project_blend, project_blend_edges
 
     pov = (float(pov[0]), float(pov[1]))
@@ -335,21 +340,30 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
         q = ps
         conf = np.ones(ps.shape)
         reliable = np.ones(ps.shape, bool)
-    else:
-        theta = estimator(similarity_map(lf, pov, template_sizes))
-        if subpixel:
-            q, conf, interior = subpixel_patch_sizes(theta)
-        else:
-            q = disparity(theta)
-            conf = np.ones(q.shape)
-            interior = np.isfinite(q)
-        if regularise:
-            ps, reliable = regularise_patch_sizes(q, conf, interior)
-        else:
-            ps = optimise_patch_sizes(theta, q)
-            reliable = np.isfinite(q)
-        ps = np.clip(ps, 1.0, None)
     use_types = resolve_types(lf, lens_types)
+    if patch_map is None:
+        def patch_sizes(theta):
+            if subpixel:
+                q, conf, interior = subpixel_patch_sizes(theta)
+            else:
+                q = disparity(theta)
+                conf = np.ones(q.shape)
+                interior = np.isfinite(q)
+            if regularise:
+                ps, reliable = regularise_patch_sizes(q, conf, interior)
+            else:
+                ps = optimise_patch_sizes(theta, q)
+                reliable = np.isfinite(q)
+            return q, conf, reliable, np.clip(ps, 1.0, None)
+
+        sim = similarity_map(lf, pov, template_sizes)
+        theta = estimator(sim)
+        q, conf, reliable, ps = patch_sizes(theta)
+        if use_types and type_same:
+            far = beyond_foci(lf, ps, type_tau)
+            if far.any():
+                theta = with_same_type_lookups(lf, sim, theta, far, pov, template_sizes)
+                q, conf, reliable, ps = patch_sizes(theta)
     if use_types:
         spread = type_spread
     gain = radial_gain(lf) if lens_aperture else None
