@@ -66,7 +66,7 @@ def focus_map(lf: LightField) -> np.ndarray:
     return foci[lf.lens_types]
 
 
-def type_weights(lf: LightField, patch_size, tau: float = TAU) -> np.ndarray:
+def type_weights(lf: LightField, patch_size, tau: float = TAU, relief: float = 0.0) -> np.ndarray:
     """Weight of every micro-image at a patch size, by how sharp its type is there.
 
     ``w = exp(-(b - b*)^2 / (2 tau^2))`` with ``b = |PS - M_t|`` the blur
@@ -81,6 +81,11 @@ def type_weights(lf: LightField, patch_size, tau: float = TAU) -> np.ndarray:
         The patch size each micro-image is rendered at.
     tau : float
         Blur tolerance in samples.
+    relief : float
+        The share of a blur that :func:`deconvolve` undoes (discs of
+        :data:`DECONV_MIN` to :data:`DECONV_MAX` samples) counted as gone:
+        such a blur counts as ``(1 - relief) b``.  0 for micro-images blended
+        as they are.
 
     Returns
     -------
@@ -100,8 +105,14 @@ def type_weights(lf: LightField, patch_size, tau: float = TAU) -> np.ndarray:
     foci = np.array([t.focus_patch for t in lf.camera.lens_types], np.float64)
     ps = np.asarray(patch_size, np.float64)
     f = foci[lf.lens_types]
-    blur = np.abs(ps - f)
-    best = np.min(np.abs(ps[..., None] - foci), axis=-1)
+
+    def effective(b):
+        if not relief:
+            return b
+        return np.where((b >= DECONV_MIN) & (b <= DECONV_MAX), (1.0 - relief) * b, b)
+
+    blur = effective(np.abs(ps - f))
+    best = np.min(effective(np.abs(ps[..., None] - foci)), axis=-1)
     return np.exp(-0.5 * ((blur - best) / float(tau)) ** 2)
 
 

@@ -47,7 +47,7 @@ from holo2d.errors import InputError
 from holo2d.medians import nanmedian
 from holo2d.methods import register
 
-__all__ = ["rpbe", "RpbeResult", "subpixel_patch_sizes", "regularise_patch_sizes",
+__all__ = ["rpbe", "RpbeResult", "subpixel_patch_sizes", "regularise_patch_sizes", "smooth_patch_sizes",
            "edge_patch_maps", "merge_blends", "choose_by_consistency", "SPREAD", "MIN_CONFIDENCE", "OUTLIER", "EDGE"]
 
 #: Gaussian spread in units of the patch size (R5; DAPBe's Eq. 26 uses 1)
@@ -68,6 +68,11 @@ TYPE_TAU = 1.0
 #: Gaussian spread on multi-focus cameras: one micro-image in three is sharp, and the
 #: sharp ones lie sqrt(3) pitches apart on a hexagonal grid
 TYPE_SPREAD = 0.55
+#: the share of a deconvolved type blur (T3) that the type weights count as undone (T1)
+TYPE_RELIEF = 0.5
+#: on multi-focus cameras the regularised map takes the 3 x 3 median wherever the
+#: neighbourhood spans at most this many samples (T5): twice R6's depth-edge span
+TYPE_SMOOTH = 2.0
 #: smallest micro-image (samples across) the NCC search can work in
 MIN_SAMPLES = 8
 
@@ -130,7 +135,7 @@ def subpixel_patch_sizes(theta: np.ndarray):
     >>> th = np.array([[[0.0, 0.2, 0.8, 0.6, 0.1]]])
     >>> q, c, ok = subpixel_patch_sizes(th)
     >>> round(float(q[0, 0]), 3), round(float(c[0, 0]), 2), bool(ok[0, 0])
-    (2.3, 0.6, True)
+    (2.25, 0.6, True)
     """
     from holo2d.patches.depth_labels import series_peak
 
@@ -186,6 +191,29 @@ def regularise_patch_sizes(q: np.ndarray, confidence: np.ndarray, interior: np.n
     med = nanmedian(_neighbourhoods(filled), axis=(-2, -1))  # filled: no NaN
     out = np.where(np.abs(filled - med) > outlier, med, filled)
     return out, reliable
+
+
+def smooth_patch_sizes(patch_map: np.ndarray, span: float = TYPE_SMOOTH) -> np.ndarray:
+    """The 3 x 3 median of the patch-size map where it is no depth edge (docs/rpbe.md T5).
+
+    On a multi-focus camera every estimate matches differently blurred
+    neighbours and scatters more than through one lens type; a micro-image
+    whose 3 x 3 neighbourhood spans at most ``span`` samples takes the
+    neighbourhood's median, a wider span (a depth edge) keeps its value.
+    ``span <= 0`` returns the map unchanged.
+
+    Examples
+    --------
+    >>> pm = np.array([[5.0, 5.2, 4.9, 9.0], [5.1, 6.4, 5.0, 9.0], [4.8, 5.0, 5.1, 9.0]])
+    >>> smooth_patch_sizes(pm)[1].tolist()
+    [5.0, 5.0, 5.0, 9.0]
+    """
+    pm = np.asarray(patch_map, np.float64)
+    if span <= 0:
+        return pm
+    win = _neighbourhoods(pm)
+    wide = win.max(axis=(-2, -1)) - win.min(axis=(-2, -1)) > span
+    return np.where(wide, pm, np.median(win, axis=(-2, -1)))
 
 
 def edge_patch_maps(patch_map: np.ndarray, edge: float = EDGE):
@@ -266,7 +294,7 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
          template_sizes=None, spread: float = SPREAD, lens_aperture: bool = True, subpixel: bool = True, regularise: bool = True,
          edges: bool = True, patch_map=None, edge: float = EDGE, truncate: float = TRUNCATE,
          lens_types=None, type_tau: float = TYPE_TAU, type_spread: float = TYPE_SPREAD,
-         type_deconvolve: bool = True, type_same: bool = True):
+         type_deconvolve: bool = True, type_same: bool = True, type_smooth: float = TYPE_SMOOTH):
     """Robust Patch Blending: an all-in-focus 2D image (docs/rpbe.md).
 
     Parameters
@@ -308,7 +336,11 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
     type_same : bool
         T4: where the first estimate lies beyond the nearest focus (every
         type blurred), match against the same-type neighbours as well
-        (:func:`with_same_type_lookups`).
+        (:func:`holo2d.render.lens_types.with_same_type_lookups`).
+    type_smooth : float
+        T5: the regularised map takes the median of every 3 x 3
+        neighbourhood spanning at most this many samples
+        (:func:`smooth_patch_sizes`); 0 turns it off.
 
     Returns
     -------
@@ -351,6 +383,8 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
                 interior = np.isfinite(q)
             if regularise:
                 ps, reliable = regularise_patch_sizes(q, conf, interior)
+                if use_types:
+                    ps = smooth_patch_sizes(ps, type_smooth)
             else:
                 ps = optimise_patch_sizes(theta, q)
                 reliable = np.isfinite(q)
@@ -375,18 +409,22 @@ def rpbe(lf: LightField, *, pov=(0.0, 0.0), out_height=None, return_intermediate
         if table[:int(reach / step) + 2].min() >= FLAT_GAIN:
             gain = None
     lo, hi, on_edge = edge_patch_maps(ps, edge) if edges else (ps, ps, np.zeros(ps.shape, bool))
+    relief = 0.0
     if use_types and type_deconvolve:
         lf = deconvolve(lf, ps)
+        relief = TYPE_RELIEF
 
     # clip: the lens-gain correction (R4) may lift a sample a hair above full scale
     if not on_edge.any():
         image = project_blend(lf, ps, pov=pov, out_height=out_height, aperture=spread,
                               lens_gain=gain, truncate=truncate, clip=True,
-                              micro_weights=type_weights(lf, ps, type_tau) if use_types else None)
+                              micro_weights=(type_weights(lf, ps, type_tau, relief)
+                                             if use_types else None))
     else:
         # the micro-images off the edges once, those on them at both sizes, each in
         # its own sums, and the choice per pixel, in one pass of the kernel
-        weights = type_weights(lf, np.stack([ps, lo, hi]), type_tau) if use_types else None
+        weights = (type_weights(lf, np.stack([ps, lo, hi]), type_tau, relief)
+                   if use_types else None)
         image = project_blend_edges(lf, ps, lo, hi, on_edge, pov=pov, out_height=out_height,
                                     aperture=spread, lens_gain=gain, truncate=truncate,
                                     clip=True, micro_weights=weights)
