@@ -31,6 +31,12 @@ the ablation):
    multi-view variance, DBe's data term, thesis §3.3.2), the front surface
    (larger size) on ties.
 
+On a multi-focus camera (SPEC §2 ``lens_types``) the types enter both
+halves (docs/rpbe.md T1-T5, :mod:`holo2d.render.lens_types`): same-type
+lookups where every type is blurred and a 3 x 3 median off the depth edges
+in the patch sizes; type weights, a wider kernel and deconvolution by each
+type's disc in the blend.
+
 Steps 1-2 run once per PoV; steps 3-5 use the shared kernel
 :func:`holo2d.render.projection.project_blend`.  No depth input and no
 per-scene tuning: every constant below was set on synthetic scenes of
