@@ -32,30 +32,45 @@ Scales: ``r1.0`` the X plane (full size), ``r0.35`` both the render and the
 ground truth area-averaged to 0.35 of it (exact box integration); 4 border
 pixels of the full-size image left out (1 at 0.35).
 
-Tuning: the constants of the lens-type rendering (``TYPE_TAU`` 1.0,
-``TYPE_SPREAD`` 0.55 in :mod:`holo2d.render.rpbe`) were set on
-``three_planes`` and ``random`` seed 12 only, so ``three_planes`` is a
-tuning scene; ``random`` seeds 401-404, ``slanted`` and ``periodic`` were
+Tuning: the constants of the lens-type rendering (docs/rpbe.md T1-T5:
+``TYPE_TAU`` 1.0, ``TYPE_SPREAD`` 0.55, ``TYPE_RELIEF`` 0.5, ``TYPE_SMOOTH``
+2.0 in :mod:`holo2d.render.rpbe`; ``DECONV_NSR`` 0.03, ``DECONV_MAX`` 3 in
+:mod:`holo2d.render.lens_types`) were set on ``three_planes`` and
+``random`` seeds 12-16 only, so ``three_planes`` is a tuning scene;
+``random`` seeds 401-404 and 501-504, ``slanted`` and ``periodic`` were
 never used while tuning.
 
-Figures (``--tlct``; random seeds 401-404, slanted and periodic never used
-while tuning; a 2-core machine shared with other jobs, so no timings):
+Figures (``--tlct``, then ``--seeds 501,502,503,504 --kinds random --tlct``; every row
+but three_planes never used while tuning; a 2-core machine shared with other jobs, so no
+timings):
 
-PSNR dB (SSIM in docs/rpbe.md); the last two columns are ``types`` and
-TLCT's multi-focus mode on TLCT's covered pixels.
+PSNR dB (SSIM in docs/rpbe.md); the last two columns are ``types`` and TLCT's
+multi-focus mode on TLCT's covered pixels.
 
 | scene | seed | ignore r1.0 | types r1.0 | ceiling r1.0 | ignore r0.35 | types r0.35 | ceiling r0.35 | types vs TLCT-mf r1.0 | r0.35 |
 |---|---|---|---|---|---|---|---|---|---|
-| random | 401 | 26.17 | 29.30 | 33.04 | 26.47 | 29.92 | 34.12 | 29.60 vs 26.48 | 30.22 vs 26.80 |
-| random | 402 | 30.22 | 31.06 | 32.89 | 31.42 | 32.61 | 34.93 | 30.74 vs 28.27 | 32.88 vs 29.54 |
-| random | 403 | 28.10 | 30.40 | 33.51 | 28.72 | 31.59 | 35.30 | 30.39 vs 28.37 | 31.60 vs 29.10 |
-| random | 404 | 30.73 | 32.82 | 34.38 | 31.89 | 34.74 | 36.83 | 32.50 vs 29.82 | 34.22 vs 30.81 |
-| slanted | 401 | 35.59 | 37.51 | 39.58 | 36.92 | 39.14 | 41.71 | 37.35 vs 34.80 | 38.82 vs 35.90 |
-| periodic | 401 | 16.69 | 16.42 | 19.13 | 17.34 | 17.06 | 19.97 | 16.50 vs 17.16 | 17.19 vs 17.85 |
-| three_planes (tuning) | 401 | 25.62 | 26.65 | 27.98 | 27.17 | 28.63 | 30.52 | 26.43 vs 24.56 | 28.33 vs 25.90 |
+| random | 401 | 26.17 | 31.11 | 33.04 | 26.47 | 31.96 | 34.12 | 31.55 vs 26.48 | 32.44 vs 26.80 |
+| random | 402 | 30.22 | 31.27 | 32.89 | 31.42 | 32.95 | 34.93 | 30.92 vs 28.27 | 33.14 vs 29.54 |
+| random | 403 | 28.10 | 31.31 | 33.51 | 28.72 | 32.74 | 35.30 | 31.31 vs 28.37 | 32.76 vs 29.10 |
+| random | 404 | 30.73 | 33.44 | 34.38 | 31.89 | 35.57 | 36.83 | 33.19 vs 29.82 | 35.13 vs 30.81 |
+| slanted | 401 | 35.59 | 38.09 | 39.58 | 36.92 | 39.90 | 41.71 | 37.89 vs 34.80 | 39.49 vs 35.90 |
+| periodic | 401 | 16.69 | 16.20 | 19.13 | 17.34 | 16.87 | 19.97 | 16.29 vs 17.16 | 16.99 vs 17.85 |
+| three_planes (tuning) | 401 | 25.62 | 27.07 | 27.98 | 27.17 | 29.19 | 30.52 | 26.84 vs 24.56 | 28.88 vs 25.90 |
+| random | 501 | 36.97 | 39.03 | 41.75 | 38.14 | 40.94 | 44.20 | 38.83 vs 35.76 | 40.79 vs 36.77 |
+| random | 502 | 30.79 | 34.03 | 34.86 | 31.85 | 36.11 | 37.28 | 33.74 vs 30.03 | 35.45 vs 30.94 |
+| random | 503 | 37.45 | 38.31 | 39.15 | 40.00 | 41.88 | 43.28 | 37.89 vs 35.74 | 42.10 vs 37.98 |
+| random | 504 | 30.91 | 31.62 | 33.91 | 32.33 | 33.67 | 36.87 | 31.39 vs 29.59 | 33.41 vs 30.79 |
 
-r1.0, held-out scenes: mean gain over ignoring the types +1.67 dB; gap to the ceiling mean 2.50 dB, worst 3.74 dB; over TLCT multi-focus +2.03 dB
-r0.35, held-out scenes: mean gain over ignoring the types +2.05 dB; gap to the ceiling mean 2.97 dB, worst 4.20 dB; over TLCT multi-focus +2.49 dB
+r1.0, held-out scenes (random 401-404, slanted, periodic): mean gain over ignoring the types
++2.32 dB; gap to the ceiling mean 1.85 dB, worst 2.93 dB (periodic; 2.20 without it); over TLCT
+multi-focus +2.71 dB (periodic -0.87, the others +2.65 to +5.07)
+r0.35, same scenes: mean gain +2.87 dB; gap to the ceiling mean 2.14 dB, worst 3.10 dB (2.56
+without periodic); over TLCT multi-focus +3.32 dB (periodic -0.86, the others +3.59 to +5.64)
+fresh seeds 501-504: gap to the ceiling mean 1.67 dB at r1.0 (0.83-2.72), 2.26 at r0.35
+(1.17-3.26); over TLCT multi-focus +1.80 to +3.71 dB at r1.0, +2.62 to +4.51 at r0.35
+
+Before T3-T5 (type weights and the wider kernel alone), the held-out gap to the ceiling was
+2.50 dB mean at r1.0 (worst 3.74) and 2.97 at r0.35 (worst 4.20).
 """
 from __future__ import annotations
 
