@@ -139,8 +139,8 @@ def _psnr(a, b, border=4):
 def test_rpbe_uses_the_lens_types_of_a_multi_focus_raw():
     """A small held-out scene (benchmarks/bench_multifocus.py at 14 x 12 micro-images):
     seed 23 gives 22.27 dB ignoring the types, 23.37 with the type weights alone (T1-T2),
-    23.91 with deconvolution and same-type matching too (T3-T4), 25.31 through one ideal
-    lens type (a gap of 1.40 dB)."""
+    24.50 with deconvolution, same-type matching and the median too (T3-T5), 25.31 through
+    one ideal lens type (a gap of 0.81 dB)."""
     from holo2d.preprocess import preprocess
     from holo2d.render.rpbe import rpbe
     from holo2d.synth import synthesize
@@ -154,11 +154,11 @@ def test_rpbe_uses_the_lens_types_of_a_multi_focus_raw():
     lfi = light_field(preprocess(ideal.raw, ideal.camera), ideal.camera)
     ignore = _psnr(rpbe(lf, lens_types=False), gt)
     types = _psnr(rpbe(lf), gt)
-    weights_only = _psnr(rpbe(lf, type_deconvolve=False, type_same=False), gt)
+    weights_only = _psnr(rpbe(lf, type_deconvolve=False, type_same=False, type_smooth=0), gt)
     ceiling = _psnr(rpbe(lfi), gt)
-    assert types > ignore + 1.2, (ignore, types)
-    assert types > weights_only + 0.3, (weights_only, types)
-    assert types > ceiling - 1.7, (types, ceiling)
+    assert types > ignore + 1.6, (ignore, types)
+    assert types > weights_only + 0.7, (weights_only, types)
+    assert types > ceiling - 1.2, (types, ceiling)
     # a one-type camera renders as before: lens_types=None is lens_types=False there
     assert rpbe(lfi).tobytes() == rpbe(lfi, lens_types=False).tobytes()
     with pytest.raises(InputError, match="lens_types"):
