@@ -167,3 +167,34 @@ def dapbe_psnr(synthetic, cameras, height: int = 200) -> list:
         # another frame altogether (a wrong grid): no comparison
         out.append(psnr(img, gt) if img.shape == gt.shape else float("nan"))
     return out
+
+
+def strip_slant(inverted: bool, *, seed: int = 0, pitch: float = 33.0, cols: int = 30, rows: int = 22,
+                strips: int = 4, m_range=(4.0, 15.0), noise: float = 0.01, supersample: int = 2):
+    """A square raw of ``cols x rows`` micro-images (pitch 33, centres at 16.5 + 33 k) whose
+    depth is slanted strip by strip: the patch size ``M`` ramps across each of ``strips``
+    vertical strips side by side, up in one and down in the next, each over its own part of
+    ``m_range`` (seeded), so that the content repeat ``p +- M`` changes across the image and
+    jumps at the strip borders.  Returns ``(raw, true camera)``."""
+    from holo2d.synth.catalogue import _Canvas, sample_image
+    from holo2d.synth.layers import Scene
+    from holo2d.synth.render import render_raw
+
+    cam = Camera(pitch_x=pitch, offset_x=pitch / 2, offset_y=pitch / 2, inverted=inverted)
+    shape = (int(rows * pitch), int(cols * pitch))
+    rng = np.random.default_rng([seed, 0x5171])
+    lo, hi = m_range
+    cv = _Canvas.make(shape, 0.5 * sum(cam.mu), lo, 0.0, False)
+    u, v = cv.grid()
+    u = np.broadcast_to(u, np.broadcast_shapes(u.shape, v.shape))
+    k = np.clip(np.floor(u * strips), 0, strips - 1).astype(int)
+    t = u * strips - k                                   # 0..1 across each strip
+    ends = rng.uniform(lo, hi, size=(strips, 2))
+    ends.sort(axis=1)
+    ends[1::2] = ends[1::2, ::-1]                       # up in one strip, down in the next
+    mmap = (ends[k, 0] + (ends[k, 1] - ends[k, 0]) * np.clip(t, 0, 1)).astype(np.float32)
+    mmap = np.clip(mmap + 0.0 * v, lo, hi).astype(np.float32)
+    scene = Scene((cv.layer(cv.fit(sample_image("chelsea")), mmap, None, "chelsea in slanted strips"),),
+                  "strip_slant", "slanted strips", {})
+    raw = render_raw(scene, cam, shape, supersample, rng=np.random.default_rng([seed, 0x5EED]), noise=noise)
+    return raw, cam

@@ -82,5 +82,18 @@ _RIVAL_CLOSE = 0.5
 #: lattice; below it a given lattice does not fit the raw (25 tiles of a lattice 2-10 % off:
 #: 0.34-0.37; the right lattice on our synthetic raws: 0.65-0.93)
 _FIT_COHERENT = 0.5
+#: the whole-image lattice fit may move the detected pitch and rotation by this much (relative,
+#: radians) at most: the detection is good to a few 1e-4, a larger step is no refinement of it
+_FIT_MOVE = 3e-3
+#: micro-images across (the shorter side) from which the lattice fit refines the detection
+_FIT_CELLS = 48
+#: ... where a point its phases allow is this near (times the pitch) the detected centre
+_FIT_OFFSET = 0.1
 #: relative difference of a given pitch and the detected one that contradicts it
 _CONTRADICTED = 2e-3
+#: below this coherence of the tiles' phases at a given lattice, the pitch is checked by a
+#: detection without it (the right lattice on our synthetic raws: 0.83-0.98; 1 % off: 0.59-0.67,
+#: 5 % off: 0.51-0.57)
+_FIT_CHECK = 0.75
+#: the confidence of a calibration whose given pitch the raw contradicts, at most
+_CONTRADICTED_CONFIDENCE = 0.5

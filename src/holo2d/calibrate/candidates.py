@@ -5,11 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.fft as sfft
-from scipy import ndimage as ndi
-from skimage.feature import peak_local_max
 
 from holo2d.errors import InputError
+from holo2d.calibrate import _numeric as nm
 from holo2d.calibrate._params import (
     MIN_PITCH, MIN_SIDE, _ALT_CELLS, _ANGLE_OFF, _ANGLE_STEPS, _COARSE_RATIO, _CUT_CELLS,
     _CUT_ENERGY_MIN, _FAMILY, _FAMILY_COARSE, _HARMONIC_MARGIN, _LAG_RANGE, _LATTICE_PEAKS,
@@ -44,7 +42,7 @@ def _dominant_lattice(a: np.ndarray):
     mask = (r < 5.0) | (r > T / MIN_PITCH) | (yy < 0) | ((yy == 0) & (xx <= 0))
     lw_all = Lw.copy()
     Lw[mask] = Lw[~mask].min()
-    pk = peak_local_max(Lw, min_distance=1, num_peaks=60, exclude_border=False)
+    pk = nm.peak_local_max(Lw, num_peaks=60)
     if len(pk) == 0:
         raise InputError("no micro-lens grid found in the image (no periodic structure at all); "
                          "give the geometry with --pitch or --camera")
@@ -232,13 +230,13 @@ def _cut_map(ell: np.ndarray, v: np.ndarray, lag_range=_LAG_RANGE, smooth: int =
         change = (d0 > 0) != (d1 > 0)
         r[change] = 0.0
         if smooth > 1:
-            r = ndi.uniform_filter(r, smooth, mode="nearest")
+            r = nm.uniform_filter(r, smooth)
         view = fwd[y0:y1, x0:x1]
         if vignetting:
             sg = np.where(a1 < a0, d1, d0)
             sg[change] = 0.0
             if smooth > 1:
-                sg = ndi.uniform_filter(sg, smooth, mode="nearest")
+                sg = nm.uniform_filter(sg, smooth)
             better = r < view
             vig[y0:y1, x0:x1][better] = sg[better]
         np.minimum(view, r, out=view)
@@ -309,7 +307,7 @@ def _profile(F: np.ndarray, u: np.ndarray, binw: float = 0.5, stride: int = 1) -
     P = np.bincount(idx, weights=F.ravel().astype(np.float64))
     N = np.bincount(idx).astype(np.float64)
     P = np.where(N > 0, P / np.maximum(N, 1.0), 0.0)
-    P -= ndi.uniform_filter1d(P, max(3, len(P) // 8 | 1), mode="nearest")
+    P -= nm.uniform_filter1d(P, max(3, len(P) // 8 | 1))
     return P * np.sqrt(N / N.max()) * np.hanning(len(P) + 2)[1:-1]
 
 
@@ -321,8 +319,8 @@ def _harmonic_score(P: np.ndarray, binw: float, periods: np.ndarray, nh: int) ->
     some.  Powers are read from a zero-padded FFT.
     """
     n = len(P)
-    L = sfft.next_fast_len(8 * n)
-    S = np.abs(sfft.rfft(P, L)) ** 2
+    L = nm.next_fast_len(8 * n)
+    S = np.abs(nm.rfft(P, L)) ** 2
     f = np.arange(len(S)) / (L * binw)
     noise = float(np.median(S)) + 1e-30
     out = np.zeros(len(periods))
@@ -343,7 +341,7 @@ def _edge_map(s: np.ndarray, u: np.ndarray) -> np.ndarray:
     without the noise gain of a logarithm in dark corners.
     """
     gy, gx = np.gradient(s)
-    m = ndi.uniform_filter(s, 5, mode="nearest") + np.float32(_LOG_EPS * max(float(s.mean()), 1e-6))
+    m = nm.uniform_filter(s, 5) + np.float32(_LOG_EPS * max(float(s.mean()), 1e-6))
     e = np.abs(u[0] * gx + u[1] * gy) - np.abs(u[0] * gy - u[1] * gx)
     np.maximum(e, 0.0, out=e)
     return e / m
@@ -453,7 +451,7 @@ def _rival_scales(ts: np.ndarray, score: np.ndarray, rel: float = _RIVAL, n: int
     the searched periods is no comb of that period (it was a 1.65 times
     coarser "lens grid" on an upright plane scene).
     """
-    peaks = [int(k) for k in peak_local_max(score[:, None], min_distance=1, exclude_border=False)[:, 0]
+    peaks = [int(k) for k in nm.peak_local_max(score[:, None])[:, 0]
              if 0 < k < len(score) - 1]
     out = []
     top = max((score[k] for k in peaks), default=0.0)

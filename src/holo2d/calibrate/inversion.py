@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.fft as sfft
 
 from holo2d.camera import Camera
+from holo2d.calibrate import _numeric as nm
 from holo2d.calibrate.lattice import _directions, _lattice
 from holo2d.calibrate.spectra import _subpixel
 
@@ -69,10 +69,10 @@ def _neighbour_shift(a: np.ndarray, cam: Camera, max_pairs: int = 300):
         n0 = (n0 - n0.mean(axis=(1, 2), keepdims=True)) * win
         n1 = (n1 - n1.mean(axis=(1, 2), keepdims=True)) * win
         e = np.sqrt((n0 ** 2).sum(axis=(1, 2)) * (n1 ** 2).sum(axis=(1, 2))) + 1e-12
-        f0 = sfft.rfft2(n0, s=(2 * m, 2 * m), workers=-1)
-        f1 = sfft.rfft2(n1, s=(2 * m, 2 * m), workers=-1)
+        f0 = nm.rfft2(n0, s=(2 * m, 2 * m))
+        f1 = nm.rfft2(n1, s=(2 * m, 2 * m))
         cross = (np.conj(f0) * f1 / e[:, None, None]).mean(axis=0)
-        cc = np.fft.fftshift(sfft.irfft2(cross, s=(2 * m, 2 * m)))
+        cc = np.fft.fftshift(nm.irfft2(cross, s=(2 * m, 2 * m)))
         cc[np.hypot(yy, xx) > 0.45 * m] = -np.inf
         iy, ix = np.unravel_index(np.argmax(cc), cc.shape)
         dy, dx = _subpixel(cc, iy, ix)

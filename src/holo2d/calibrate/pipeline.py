@@ -10,8 +10,9 @@ import numpy as np
 
 from holo2d.camera import Camera
 from holo2d.errors import InputError
-from holo2d.calibrate._params import (_GAP_DARK, MIN_SIDE, _ALT_ROTATION, _CONTRADICTED, _FIT_COHERENT, _PEAK_MIN,
-                                      _RIVAL_CLOSE)
+from holo2d.calibrate._params import (_GAP_DARK, MIN_SIDE, _ALT_ROTATION, _CONTRADICTED, _FIT_COHERENT, _FIT_MOVE, _PEAK_MIN,
+                                      _RIVAL_CLOSE, _CONTRADICTED_CONFIDENCE, _FIT_CELLS, _FIT_CHECK,
+                                      _FIT_OFFSET)
 from holo2d.calibrate.aperture import aperture_model
 from holo2d.calibrate.lattice import _camera_params, _canonical, _directions, _grid_angle, _lattice, _recip
 
@@ -343,6 +344,9 @@ def calibrate(image, white=None, given=None) -> Calibration:
         c = c_s * bp + np.array([X0, Y0], float)
     cam = Camera(pitch_x=px_s * bp, pitch_y=py_s * bp, offset_x=float(c[0]), offset_y=float(c[1]),
                  rotation=rot, grid=grid)
+    t_x = time.perf_counter()
+    cam = _exact(src, cam, prior, diag)
+    t_exact = time.perf_counter() - t_x
     k0, l0, _, _ = cam.complete_range((h, w))
     ox, oy = cam.centre(k0, l0)
     cam = cam.replace(offset_x=ox, offset_y=oy)
@@ -378,13 +382,79 @@ def calibrate(image, white=None, given=None) -> Calibration:
     diag["micro_images"] = list(cam.complete_range((raw_shape[0] - up - down, raw_shape[1] - left - right))[2:])
     t4 = time.perf_counter()
     diag["seconds"] = {"lattice": round(t2 - t_start - t_refine, 3), "candidates": len(tried),
-                       "refine": round(t3 - t2 + t_refine - t_ap0, 3), "inversion_crop": round(t4 - t3, 3),
+                       "refine": round(t3 - t2 + t_refine - t_ap0 - t_exact, 3),
+                       "lattice_fit": round(t_exact, 3), "inversion_crop": round(t4 - t3, 3),
                        "aperture": round(t_ap0, 3), "total": round(t4 - t_start, 3)}
     implied = {"pitch_y"} if "pitch_x" in prior else set()      # from the grid
     diag["detected"] = [k for k in ("pitch_x", "pitch_y", "offset_x", "offset_y", "rotation", "grid", "inverted",
                                     "aperture_radius", "vignetting") if k not in prior and k not in implied]
     conf = _confidence(diag, shifts)
     return Calibration(camera=cam, confidence=conf, diagnostics=diag)
+
+
+def _exact(src, cam: Camera, prior: dict, diag: dict) -> Camera:
+    """The detected lattice made exact by :func:`holo2d.calibrate.fit.fit_lattice` over the
+    whole image, where it holds :data:`_FIT_CELLS` micro-images or more across: there a pitch
+    error of the refinement (0.004-0.007 px on 6000 x 3996 and 7200 x 5400 raws) adds up to
+    tenths of a pixel from one end to the other.
+
+    What is not given of pitch and rotation is fitted from the drift of the lens harmonics'
+    phases from tile to tile, at full resolution (one pitch unless the refinement measured
+    two), and the offset, where not given, is the fit's centre: of the four points its phases
+    allow (modulo half the lattice), the one nearest the detected offset (which of them is the
+    centre is the detection's to say: :func:`_on_the_discs`, the boundaries; the fit places it
+    to a small fraction of a pixel).  The fit is kept
+    where its tiles' phases agree (coherence of at least :data:`_FIT_COHERENT`) and it moves
+    the lattice by less than :data:`_FIT_MOVE` (relative) and the centre by less than
+    :data:`_FIT_OFFSET` of the pitch; ``diagnostics["fit"]`` says what it found.  On fewer
+    micro-images the refinement's single window over the image tells the lens harmonics from
+    the content repeat better than tiles of a few micro-images do (on 20-40 micro-images
+    across: pitch errors of 0.0004-0.004 px against 0.002-0.05 px from the fit), and it is
+    kept.
+    """
+    from holo2d.calibrate.fit import fit_lattice, half_lattice_points
+    h, w = src.shape[:2]
+    cells = min(h / cam.pitch_y, w / cam.pitch_x)
+    if cells < _FIT_CELLS:
+        diag["fit"] = {"used": False, "why": f"{cells:.0f} micro-images across (fewer than {_FIT_CELLS})"}
+        return cam
+    k = math.sqrt(3) / 2 if cam.grid == "hex" else 1.0
+    if "pitch_x" in prior:
+        mode = "held" if "rotation" in prior else "rotation"
+    elif "rotation" in prior:
+        mode = "pitch"
+    else:
+        mode = "regular" if abs(cam.pitch_y / (k * cam.pitch_x) - 1.0) < 1e-6 else "free"
+    r = fit_lattice(src, cam.pitch_x, cam.pitch_y, cam.rotation, cam.grid, lattice=mode)
+    info = {"mode": mode, "coherence": round(r["coherence"], 4), "sign_margin": round(r["sign_margin"], 3),
+            "pitch_x": round(r["pitch_x"], 5), "pitch_y": round(r["pitch_y"], 5),
+            "rotation": round(r["rotation"], 5), "tiles": r["tiles"], "block": r["block"]}
+    diag["fit"] = info
+    moved = max(abs(r["pitch_x"] / cam.pitch_x - 1.0), abs(r["pitch_y"] / cam.pitch_y - 1.0),
+                abs(math.radians(r["rotation"] - cam.rotation)))
+    if r["coherence"] < _FIT_COHERENT or moved > _FIT_MOVE:
+        info["used"] = False
+        return cam
+    info["used"] = True
+    fitted = cam.replace(pitch_x=r["pitch_x"], pitch_y=r["pitch_y"], rotation=r["rotation"])
+    if "offset_x" in prior:
+        return fitted
+    pts = half_lattice_points(r, cam.grid)
+    A = _lattice(fitted.pitch_x, fitted.pitch_y, fitted.rotation, fitted.grid)
+    here = np.array([cam.offset_x, cam.offset_y])
+
+    def dist(p):
+        d = np.linalg.solve(A, p - here)
+        return float(np.linalg.norm(A @ (d - np.round(d))))
+    near = min(range(len(pts)), key=lambda i: dist(pts[i]))
+    info["moved_px"] = round(dist(pts[near]), 3)
+    info["signs_agree"] = near == 0
+    if dist(pts[near]) > _FIT_OFFSET * min(cam.pitch_x, cam.pitch_y):
+        # no point the phases allow is near the detected centre: they do not show the lens
+        # centres (content over the lens structure); the detected lattice stays
+        info["used"] = False
+        return cam
+    return fitted.replace(offset_x=float(pts[near][0]), offset_y=float(pts[near][1]))
 
 
 def _given_pitches(prior: dict, grid: str):
@@ -399,10 +469,11 @@ def _on_the_given_lattice(a, src, prior: dict, raw_shape, diag: dict, t_start: f
     The offset, where it is not given, is measured by :func:`holo2d.calibrate.fit.fit_lattice`
     at the given lattice (the lens structure of tiles spread corner to corner); the inversion
     and the aperture, where not given, as in the full detection.  Where the tiles' phases do
-    not line up (coherence below :data:`_FIT_COHERENT`: the lattice drifts by cycles across
-    the image), the pitch is detected without the given one, and one that differs by more
-    than :data:`_CONTRADICTED` is reported (``diagnostics["contradicted"]``, both values);
-    the given pitch is still used.  The confidence is the agreement of the tiles' phases and
+    line up well (coherence below :data:`_FIT_CHECK`: the lattice drifts by a cycle or more
+    across the image) or drift by more than :data:`_CONTRADICTED` (relative), the pitch is
+    detected without the given one, and one that differs by more than :data:`_CONTRADICTED`
+    is reported (``diagnostics["contradicted"]``, both values; the confidence at most
+    :data:`_CONTRADICTED_CONFIDENCE`); the given pitch is still used.  The confidence is the agreement of the tiles' phases and
     of the known signs at the centre (:func:`_fit_confidence`).
     """
     from holo2d.preprocess import complete_window
@@ -422,7 +493,8 @@ def _on_the_given_lattice(a, src, prior: dict, raw_shape, diag: dict, t_start: f
         diag["offset_from"] = "lattice fit"
         diag["fit"] = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in r.items() if k != "offset"}
         conf = _fit_confidence(r)
-        if r["coherence"] < _FIT_COHERENT:
+        drift = abs(r["measured"][0] / px - 1.0)
+        if r["coherence"] < _FIT_CHECK or drift > _CONTRADICTED:
             # the tiles' phases do not line up: the raw's own pitch, from a detection without it
             rest = {k: v for k, v in prior.items() if k not in ("pitch_x", "pitch_y", "crop", "rotate180")}
             try:
@@ -432,6 +504,7 @@ def _on_the_given_lattice(a, src, prior: dict, raw_shape, diag: dict, t_start: f
             if not abs(mp / px - 1.0) <= _CONTRADICTED:
                 diag["contradicted"] = {"pitch_x": round(px, 4), "measured": round(mp, 4),
                                         "coherence": round(r["coherence"], 3)}
+                conf = min(conf, _CONTRADICTED_CONFIDENCE)
     cam = Camera(pitch_x=px, pitch_y=py, offset_x=float(c[0]), offset_y=float(c[1]), rotation=rot, grid=grid)
     k0, l0, _, _ = cam.complete_range((h, w))
     ox, oy = cam.centre(k0, l0)

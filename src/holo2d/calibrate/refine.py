@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage as ndi
 
 from holo2d.errors import InputError
+from holo2d.calibrate import _numeric as nm
 from holo2d.calibrate._params import _ANISO_MIN, _LOG_BIAS, _PIXELS, _SE_FLOOR
 from holo2d.calibrate.candidates import _edge_map
 from holo2d.calibrate.lattice import (
@@ -132,7 +132,7 @@ def _refine(s: np.ndarray, A: np.ndarray, grid: str, cuts, b_cut: int, b: int):
         if cuts is None:
             feats, line = [ell0], (None, None, n, nmax)
         else:
-            mask = ndi.maximum_filter(_upsample_to(cuts[j], b_cut, b, s.shape), max(3, int(round(5 * b_cut / b)) | 1))
+            mask = nm.maximum_filter(_upsample_to(cuts[j], b_cut, b, s.shape), max(3, int(round(5 * b_cut / b)) | 1))
             mask = np.clip(mask / (float(np.percentile(mask, 95)) + 1e-12), 0.0, 1.0)
             cut = np.abs(u[0] * gx + u[1] * gy) * mask
             edge = _edge_map(s, u)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.fft as sfft
-from scipy import ndimage as ndi
 
+from holo2d.calibrate import _numeric as nm
+from holo2d.calibrate._gray import _block_gray  # noqa: F401 -- used by the stages
 from holo2d.calibrate._params import _LOG_EPS, _TAPER
 from holo2d.calibrate.lattice import _first_shell, _fit_basis
 
@@ -28,24 +28,6 @@ def tukey(n: int, alpha: float) -> np.ndarray:
     return w
 
 
-def _block_gray(a: np.ndarray, b: int) -> np.ndarray:
-    """Gray image block-averaged by ``b`` (float32), fast on large RGB arrays.
-
-    Block ``(i, j)`` covers pixels ``[b i, b i + b) x [b j, b j + b)``, so a
-    continuous position in the result is ``1 / b`` times the position in
-    the input.
-    """
-    h, w = a.shape[:2]
-    c = 1 if a.ndim == 2 else a.shape[2]
-    hh, ww = h // b, w // b
-    if a.dtype != np.float32:
-        a = a[:hh * b, :ww * b].astype(np.float32)
-    a = np.ascontiguousarray(a[:hh * b])
-    rows = a.reshape(hh, b, w * c).sum(axis=1) if b > 1 else a.reshape(hh, w * c)
-    rows = rows[:, :ww * b * c].reshape(hh, ww, b * c)
-    return rows @ np.full(b * c, 1.0 / (b * b * c), np.float32)
-
-
 def _log(s: np.ndarray) -> np.ndarray:
     """Log intensity: vignetting and content add instead of multiplying."""
     return np.log(s + np.float32(_LOG_EPS * max(float(s.mean()), 1e-6)))
@@ -54,7 +36,7 @@ def _log(s: np.ndarray) -> np.ndarray:
 def _whitened_log_power(P: np.ndarray, sigma: float) -> np.ndarray:
     """Log power minus its local (Gaussian) mean: lattice peaks stand out of the 1/f background."""
     L = np.log(P + P.mean() * 1e-9 + 1e-30).astype(np.float32)
-    return L - ndi.gaussian_filter(L, sigma, mode="wrap", truncate=3.0)
+    return L - nm.gaussian_filter_wrap(L, sigma, truncate=3.0)
 
 
 def _welch(a: np.ndarray, T: int) -> np.ndarray:
@@ -68,7 +50,7 @@ def _welch(a: np.ndarray, T: int) -> np.ndarray:
     for y in ys:
         for x in xs:
             t = _block_gray(a[y:y + T, x:x + T], 1)
-            P += np.abs(sfft.fft2((t - t.mean()) * win2, workers=-1)) ** 2
+            P += np.abs(nm.fft2((t - t.mean()) * win2)) ** 2
     return np.fft.fftshift(P)
 
 
@@ -76,7 +58,7 @@ def _spectrum(a: np.ndarray) -> np.ndarray:
     """Whitened log power (unshifted) of the Hann-windowed, mean-free image."""
     h, w = a.shape
     win = np.outer(np.hanning(h), np.hanning(w)).astype(np.float32)
-    P = np.abs(sfft.fft2((a - a.mean()) * win, workers=-1)) ** 2
+    P = np.abs(nm.fft2((a - a.mean()) * win)) ** 2
     return _whitened_log_power(P, max(2.0, min(h, w) / 64))
 
 
@@ -136,7 +118,7 @@ def _lattice_angle(Lw: np.ndarray, phi0: float, grid: str, fmin: float, span=4.0
     for off, wt in zip(offs, wts):
         t = np.radians(thetas + off)[:, None]
         coords = [radii[None, :] * np.sin(t) * h, radii[None, :] * np.cos(t) * w]
-        score += wt * ndi.map_coordinates(pos, coords, order=1, mode="grid-wrap").sum(axis=1)
+        score += wt * nm.bilinear_wrap(pos, coords[0], coords[1]).sum(axis=1)
     i = int(np.argmax(score))
     return float(thetas[i] + _subpixel(score[None, :], 0, i)[1] * step)
 
