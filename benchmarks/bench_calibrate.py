@@ -64,6 +64,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _calibrate_cases import (circular_cases, dapbe_psnr, errors, on_true_origin, random_cases,  # noqa: E402
                               render)
@@ -198,20 +199,79 @@ def worst_centre(found: Camera, true: Camera, shape) -> float:
     return float(np.max(np.hypot(*(d - (A @ n.T).T).T)))
 
 
-def stages() -> None:
-    """The three raws of ``--stages``: stage times and the worst centre per way of calling."""
+def stage_raw(name: str) -> np.ndarray:
+    """The raw of ``STAGE_RAWS[name]`` (rendered once, cached in the temp folder)."""
+    cam, shape, opts = STAGE_RAWS[name]
+    cache = Path(tempfile.gettempdir()) / f"holo2d_bench_calibrate_{name.replace(' ', '_')}.npy"
+    if cache.exists():
+        return np.load(cache)
     from holo2d.synth import synthesize
-    for name, (cam, shape, opts) in STAGE_RAWS.items():
-        s = synthesize("three_planes", camera=cam, shape=shape, supersample=1, seed=3, **opts)
+    raw = synthesize("three_planes", camera=cam, shape=shape, supersample=1, seed=3, **opts).raw
+    np.save(cache, raw)
+    return raw
+
+
+def stages(names=None) -> None:
+    """The three raws of ``--stages``: stage times and the worst centre per way of calling."""
+    for name in names or STAGE_RAWS:
+        cam, shape, _ = STAGE_RAWS[name]
+        raw = stage_raw(name)
         lattice = {"pitch": cam.pitch_x, "grid": cam.grid, "rotation": cam.rotation}
         whole = dict(lattice, offset_x=cam.offset_x, offset_y=cam.offset_y, inverted=cam.inverted)
         for label, given in (("raw alone", None), ("lattice given", lattice), ("whole geometry", whole)):
             t = time.perf_counter()
-            cal = calibrate(s.raw, given=given)
+            cal = calibrate(raw, given=given)
             dt = time.perf_counter() - t
             print(f"{name:22s} {label:15s} {dt:6.3f} s  worst centre {worst_centre(cal.camera, cam, shape):.3f} px  "
                   f"confidence {cal.confidence:.2f}  stages {cal.diagnostics['seconds']}", flush=True)
-        del s
+        del raw
+
+
+def commands(repeat: int, baseline_src: Path | None, cases: str) -> None:
+    """``holo2d calibrate RAW --json`` and ``holo2d extract RAW`` (with and without the camera
+    file) as whole commands in fresh processes, against a process that only imports the
+    command line and decodes the same raw: the calibration's own cost is the difference.
+    Every run alternates with one of ``--baseline-src`` (another checkout's ``src``) where
+    given, after one warm-up each; medians of ``repeat`` runs."""
+    from bench_commands import CASES, median, run, scene
+
+    data = Path("/tmp/holo2d-bench-commands")
+    data.mkdir(parents=True, exist_ok=True)
+    base_env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    versions = {"current": base_env}
+    if baseline_src:
+        versions["baseline"] = dict(base_env, PYTHONPATH=str(baseline_src))
+    exe = [sys.executable, "-m", "holo2d"]
+    print(f"load average before: {os.getloadavg()[0]:.2f}; {os.cpu_count()} CPUs")
+    print("| case | version | decode only s | calibrate --json s | calibrate minus decode s | "
+          "extract, camera file s | extract, raw alone s | raw alone minus camera file s | "
+          "calibrate peak GiB |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for case in cases.split(","):
+        d = scene(data, case)
+        raw = str(d / "raw.png")
+        out = str(data / f"{case}_cal_out.png")
+        cmds = {"decode": [sys.executable, "-c", "import sys, holo2d.cli; from holo2d.io import read_image; "
+                           "read_image(sys.argv[1])", raw],
+                "calibrate": exe + ["calibrate", raw, "--json"],
+                "camera": exe + ["extract", raw, "-o", out, "--camera", str(d / "camera.toml"), "-y",
+                                 *CASES[case][1]],
+                "alone": exe + ["extract", raw, "-o", out, "-y", *CASES[case][1]]}
+        runs = {v: {k: [] for k in cmds} for v in versions}
+        for v, env in versions.items():
+            for cmd in cmds.values():
+                run(cmd, env)
+        for _ in range(repeat):
+            for k, cmd in cmds.items():
+                for v, env in versions.items():
+                    runs[v][k].append(run(cmd, env))
+        for v in versions:
+            r = runs[v]
+            w = {k: median(r[k], "wall") for k in cmds}
+            print(f"| {case} | {v} | {w['decode']:.2f} | {w['calibrate']:.2f} | "
+                  f"{w['calibrate'] - w['decode']:.2f} | {w['camera']:.2f} | {w['alone']:.2f} | "
+                  f"{w['alone'] - w['camera']:.2f} | {median(r['calibrate'], 'rss'):.2f} |", flush=True)
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 
 def real() -> None:
@@ -250,6 +310,10 @@ def main(argv=None):
     ap.add_argument("--circular", type=int, default=0, help="N raws of the circular hexagonal class")
     ap.add_argument("--real", action="store_true", help="the real images: camera, aperture radius, time")
     ap.add_argument("--stages", action="store_true", help="stage times on three synthetic raws (1 to 39 Mpx)")
+    ap.add_argument("--stage-raws", default=None, help="with --stages: some of the raws, by name, comma-separated")
+    ap.add_argument("--commands", default=None, help="whole commands on these cases of bench_commands.py "
+                    "(e.g. small,big,square75): calibrate and extract from the raw alone, against decoding")
+    ap.add_argument("--baseline-src", type=Path, default=None, help="with --commands: another checkout's src")
     args = ap.parse_args(argv)
     if not args.no_speed:
         speed(args.repeat)
@@ -260,7 +324,9 @@ def main(argv=None):
     if args.real:
         real()
     if args.stages:
-        stages()
+        stages(args.stage_raws.split(",") if args.stage_raws else None)
+    if args.commands:
+        commands(args.repeat, args.baseline_src, args.commands)
 
 
 if __name__ == "__main__":

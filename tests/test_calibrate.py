@@ -312,11 +312,11 @@ def test_calibrate_falls_back_on_the_next_candidate(monkeypatch):
     real = cal_mod._refined
     calls = []
 
-    def first_fails(src, cand, lens=True):
+    def first_fails(src, cand, lens=True, coarse=False):
         calls.append(cand["family"])
         if len(calls) == 1:
             raise InputError("no lens harmonics (test)")
-        return real(src, cand, lens)
+        return real(src, cand, lens, coarse)
 
     fake = [(_lattice(13.7, 13.7, 0.0, "square"), "square", 9.0)]
     monkeypatch.setattr(cal_mod, "_refined", first_fails)

@@ -11,6 +11,11 @@ MIN_SIDE = 48
 _SAMPLES = 14.0
 #: pixel budget of the refinement stage (larger images are block-averaged)
 _PIXELS = 3.0e6
+#: ... and where the lattice fit over the whole image follows (it makes the lattice exact; the
+#: refinement only has to bring it within a small fraction of a cycle over a tile)
+_PIXELS_COARSE = 1.0e6
+#: harmonics per direction the refinement reads where the lattice fit follows
+_COARSE_HARMONICS = 5
 #: micro-images in the window of the cut map (the whole image when it has fewer)
 _CUT_CELLS = 2500
 #: micro-images of the central crop on which other candidate lattices are compared
@@ -85,10 +90,16 @@ _FIT_COHERENT = 0.5
 #: the whole-image lattice fit may move the detected pitch and rotation by this much (relative,
 #: radians) at most: the detection is good to a few 1e-4, a larger step is no refinement of it
 _FIT_MOVE = 3e-3
-#: micro-images across (the shorter side) from which the lattice fit refines the detection
+#: micro-images across (the shorter side) from which the lattice fit replaces the refined
+#: lattice (below, the mean of the two is taken)
 _FIT_CELLS = 48
-#: ... where a point its phases allow is this near (times the pitch) the detected centre
-_FIT_OFFSET = 0.1
+#: the refined and the fitted lattice putting a corner's centre this far apart (px) ...
+_DISAGREE_PX = 0.2
+#: ... make the confidence at most this (below the warning threshold, holo2d.api.UNCERTAIN)
+_DISAGREE_CONFIDENCE = 0.85
+#: ... where a point its phases allow is this near (times the pitch) the detected centre (the
+#: points are half a lattice vector apart: 0.43 of the pitch at the least, on hexagonal grids)
+_FIT_OFFSET = 0.2
 #: relative difference of a given pitch and the detected one that contradicts it
 _CONTRADICTED = 2e-3
 #: below this coherence of the tiles' phases at a given lattice, the pitch is checked by a

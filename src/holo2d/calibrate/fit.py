@@ -44,6 +44,9 @@ _TILE_SAMPLES = 32.0
 _TILE_PITCHES = 10.0
 #: tiles per side, at least and at most
 _TILES_MIN, _TILES_MAX = 3, 5
+#: ... where the lattice is held (the offset alone: no lever arm for a drift needed, nine
+#: tiles of a hundred micro-images each place the centre within a few hundredths of a pixel)
+_TILES_HELD = 3
 #: harmonics of the boundary lines read per direction (at most)
 _EDGE_HARMONICS = 8
 #: ... below this frequency (cycles per sample)
@@ -94,12 +97,12 @@ def block_for(A: np.ndarray, grid: str, samples: float = _TILE_SAMPLES) -> int:
     return max(1, int(pitch / samples + 1e-6))
 
 
-def _tiles_along(n: int, pitch: float):
+def _tiles_along(n: int, pitch: float, most: int = _TILES_MAX):
     """``(start, stop)`` of the tiles along a side of ``n`` samples (``pitch`` samples): between
     :data:`_TILES_MIN` and :data:`_TILES_MAX` of them, of about :data:`_TILE_PITCHES` pitches
     where they cover the side, at most :data:`_TILE_MAX_PITCHES` and spread from end to end
     (gaps between them) where it is longer."""
-    k = int(np.clip(round(n / (_TILE_PITCHES * pitch)), _TILES_MIN, _TILES_MAX))
+    k = int(np.clip(round(n / (_TILE_PITCHES * pitch)), _TILES_MIN, most))
     side = min(n // k, int(_TILE_MAX_PITCHES * pitch))
     starts = np.linspace(0, n - side, k).round().astype(int)
     return [(int(a), int(a) + side) for a in starts]
@@ -145,7 +148,7 @@ def _features(g: np.ndarray, dirs):
     return out
 
 
-def tile_spectra(image: np.ndarray, A: np.ndarray, grid: str):
+def tile_spectra(image: np.ndarray, A: np.ndarray, grid: str, most: int = _TILES_MAX):
     """The features' Fourier coefficients at their harmonics (:func:`_specs`), per tile.
 
     The tiles (:func:`_tiles_along`) are read one at a time, each Hann-windowed.  Returns ``(Z, centres, specs, block)``: ``Z`` of shape (tiles,
@@ -161,8 +164,8 @@ def tile_spectra(image: np.ndarray, A: np.ndarray, grid: str):
     S = len(specs)
     h, w = image.shape[:2]
     pitch = min(float(np.linalg.norm(v)) for v in _directions(A, grid))
-    ty = [(y0 * b, y1 * b) for y0, y1 in _tiles_along(h // b, pitch / b)]
-    tx = _tiles_along(w // b, pitch / b)
+    ty = [(y0 * b, y1 * b) for y0, y1 in _tiles_along(h // b, pitch / b, most)]
+    tx = _tiles_along(w // b, pitch / b, most)
     m = tx[0][1] - tx[0][0]
     wx = np.sin(np.pi * (np.arange(m) + 0.5) / m) ** 2
     Exs = []
@@ -303,7 +306,8 @@ def fit_lattice(image: np.ndarray, px: float, py: float, rot: float, grid: str, 
     measured = params.copy()
     for it in range(max(1, iters) if lattice != "held" else 1):
         at = params.copy()
-        Z, xt, specs, b = tile_spectra(image, _lattice(*at, grid), grid)
+        Z, xt, specs, b = tile_spectra(image, _lattice(*at, grid), grid,
+                                       _TILES_HELD if lattice == "held" else _TILES_MAX)
         Kn = np.array([n for _, n, _ in specs], float)
         step = _drift(Z, xt, Kn, at, grid, free, tied)
         measured = at + step

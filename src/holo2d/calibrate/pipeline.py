@@ -11,8 +11,8 @@ import numpy as np
 from holo2d.camera import Camera
 from holo2d.errors import InputError
 from holo2d.calibrate._params import (_GAP_DARK, MIN_SIDE, _ALT_ROTATION, _CONTRADICTED, _FIT_COHERENT, _FIT_MOVE, _PEAK_MIN,
-                                      _RIVAL_CLOSE, _CONTRADICTED_CONFIDENCE, _FIT_CELLS, _FIT_CHECK,
-                                      _FIT_OFFSET)
+                                      _RIVAL_CLOSE, _CONTRADICTED_CONFIDENCE, _DISAGREE_CONFIDENCE, _DISAGREE_PX,
+                                      _FIT_CELLS, _FIT_CHECK, _FIT_OFFSET)
 from holo2d.calibrate.aperture import aperture_model
 from holo2d.calibrate.lattice import _camera_params, _canonical, _directions, _grid_angle, _lattice, _recip
 
@@ -252,8 +252,9 @@ def calibrate(image, white=None, given=None) -> Calibration:
             if "pitch_x" in prior or "rotation" in prior:
                 cand = _held(cand, prior, white is None)
             t_r = time.perf_counter()
+            coarse = _fit_follows(cand, white is None, (h, w))
             try:
-                refined = _refined(src, cand, white is None)
+                refined = _refined(src, cand, white is None, coarse)
             finally:
                 t_refine += time.perf_counter() - t_r
             break
@@ -306,7 +307,7 @@ def calibrate(image, white=None, given=None) -> Calibration:
         moved = dict(cand, **{key: _canonical(up[2] * bp / cand["b"], grid)})
         t_r = time.perf_counter()
         try:
-            again = _refined(src, moved, white is None)
+            again = _refined(src, moved, white is None, _fit_follows(moved, white is None, (h, w)))
         except InputError:
             again = None
         finally:
@@ -389,7 +390,20 @@ def calibrate(image, white=None, given=None) -> Calibration:
     diag["detected"] = [k for k in ("pitch_x", "pitch_y", "offset_x", "offset_y", "rotation", "grid", "inverted",
                                     "aperture_radius", "vignetting") if k not in prior and k not in implied]
     conf = _confidence(diag, shifts)
+    if diag["fit"].get("disagree_px", 0.0) > _DISAGREE_PX:
+        conf = min(conf, _DISAGREE_CONFIDENCE)
     return Calibration(camera=cam, confidence=conf, diagnostics=diag)
+
+
+def _cells(px: float, py: float, shape) -> float:
+    """Micro-images across the shorter side of an image of ``shape`` (pitches ``px``, ``py``)."""
+    return min(shape[0] / py, shape[1] / px)
+
+
+def _fit_follows(cand: dict, lens: bool, shape) -> bool:
+    """Whether :func:`_exact` will fit the lattice of candidate ``cand`` over the image."""
+    px, py, _ = _camera_params(cand["A1" if lens else "As"] * cand["b"], cand["grid"])
+    return _cells(px, py, shape) >= _FIT_CELLS
 
 
 def _exact(src, cam: Camera, prior: dict, diag: dict) -> Camera:
@@ -407,17 +421,17 @@ def _exact(src, cam: Camera, prior: dict, diag: dict) -> Camera:
     where its tiles' phases agree (coherence of at least :data:`_FIT_COHERENT`) and it moves
     the lattice by less than :data:`_FIT_MOVE` (relative) and the centre by less than
     :data:`_FIT_OFFSET` of the pitch; ``diagnostics["fit"]`` says what it found.  On fewer
-    micro-images the refinement's single window over the image tells the lens harmonics from
-    the content repeat better than tiles of a few micro-images do (on 20-40 micro-images
-    across: pitch errors of 0.0004-0.004 px against 0.002-0.05 px from the fit), and it is
-    kept.
+    micro-images the refinement's single window over the image and the tiles of a few
+    micro-images each are of like precision, with independent errors (1 Mpx raws of slanted
+    strips and of circular hexagonal micro-images, 22-31 micro-images high: pitch errors of
+    0.0003-0.004 px and 0.0001-0.0035 px), and the mean of the two lattices is taken, through
+    the fit's centre nearest the middle of the image; where they put some corner's centre more
+    than :data:`_DISAGREE_PX` apart (``diagnostics["fit"]["disagree_px"]``), the refined
+    lattice stays and the confidence is at most :data:`_DISAGREE_CONFIDENCE`.
     """
     from holo2d.calibrate.fit import fit_lattice, half_lattice_points
     h, w = src.shape[:2]
-    cells = min(h / cam.pitch_y, w / cam.pitch_x)
-    if cells < _FIT_CELLS:
-        diag["fit"] = {"used": False, "why": f"{cells:.0f} micro-images across (fewer than {_FIT_CELLS})"}
-        return cam
+    cells = _cells(cam.pitch_x, cam.pitch_y, (h, w))
     k = math.sqrt(3) / 2 if cam.grid == "hex" else 1.0
     if "pitch_x" in prior:
         mode = "held" if "rotation" in prior else "rotation"
@@ -426,7 +440,8 @@ def _exact(src, cam: Camera, prior: dict, diag: dict) -> Camera:
     else:
         mode = "regular" if abs(cam.pitch_y / (k * cam.pitch_x) - 1.0) < 1e-6 else "free"
     r = fit_lattice(src, cam.pitch_x, cam.pitch_y, cam.rotation, cam.grid, lattice=mode)
-    info = {"mode": mode, "coherence": round(r["coherence"], 4), "sign_margin": round(r["sign_margin"], 3),
+    info = {"mode": mode, "cells": round(cells, 1), "coherence": round(r["coherence"], 4),
+            "sign_margin": round(r["sign_margin"], 3),
             "pitch_x": round(r["pitch_x"], 5), "pitch_y": round(r["pitch_y"], 5),
             "rotation": round(r["rotation"], 5), "tiles": r["tiles"], "block": r["block"]}
     diag["fit"] = info
@@ -454,7 +469,34 @@ def _exact(src, cam: Camera, prior: dict, diag: dict) -> Camera:
         # centres (content over the lens structure); the detected lattice stays
         info["used"] = False
         return cam
-    return fitted.replace(offset_x=float(pts[near][0]), offset_y=float(pts[near][1]))
+    fitted = fitted.replace(offset_x=float(pts[near][0]), offset_y=float(pts[near][1]))
+    if cells >= _FIT_CELLS:
+        return fitted
+    # fewer micro-images: the mean of the two lattices, through the fit's lens centre nearest
+    # the middle of the image (where the fit places it best); how far apart the two put the
+    # centres at the corners caps the confidence (:func:`_confidence` of :func:`calibrate`)
+    Ad = _lattice(cam.pitch_x, cam.pitch_y, cam.rotation, cam.grid)
+
+    def point(A, o, q):
+        """The lattice point of basis A through o nearest q, and its index."""
+        n = np.round(np.linalg.solve(A, np.asarray(q, float) - o))
+        return o + A @ n, n
+    mid, _ = point(A, np.array([fitted.offset_x, fitted.offset_y]), (w / 2, h / 2))
+    mid_d, _ = point(Ad, here, mid)
+    spread = 0.0
+    for q in ((0, 0), (w, 0), (0, h), (w, h)):
+        pf, n = point(A, mid, q)
+        spread = max(spread, float(np.linalg.norm(pf - (mid_d + Ad @ n))))
+    info["disagree_px"] = round(spread, 3)
+    if spread > _DISAGREE_PX:
+        # one of them is off by a tenth of a pixel or more somewhere: the refined lattice stays
+        # (on 24 micro-images across the fit's rotation was 0.04 degrees off on some raws)
+        info["used"] = False
+        return cam
+    info["used"] = "mean with the refinement"
+    return cam.replace(pitch_x=0.5 * (cam.pitch_x + fitted.pitch_x), pitch_y=0.5 * (cam.pitch_y + fitted.pitch_y),
+                       rotation=0.5 * (cam.rotation + fitted.rotation), offset_x=float(mid[0]),
+                       offset_y=float(mid[1]))
 
 
 def _given_pitches(prior: dict, grid: str):

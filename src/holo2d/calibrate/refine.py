@@ -8,7 +8,8 @@ import numpy as np
 
 from holo2d.errors import InputError
 from holo2d.calibrate import _numeric as nm
-from holo2d.calibrate._params import _ANISO_MIN, _LOG_BIAS, _PIXELS, _SE_FLOOR
+from holo2d.calibrate._params import (_ANISO_MIN, _COARSE_HARMONICS, _LOG_BIAS, _PIXELS, _PIXELS_COARSE,
+                                      _SE_FLOOR)
 from holo2d.calibrate.candidates import _edge_map
 from holo2d.calibrate.lattice import (
     _camera_params, _canonical, _directions, _fit_basis, _lattice, _parallel, _recip)
@@ -104,7 +105,7 @@ def _upsample_to(E: np.ndarray, b_from: int, b_to: int, shape) -> np.ndarray:
     return E[iy[:, None], ix[None, :]]
 
 
-def _refine(s: np.ndarray, A: np.ndarray, grid: str, cuts, b_cut: int, b: int):
+def _refine(s: np.ndarray, A: np.ndarray, grid: str, cuts, b_cut: int, b: int, nmax_cap: int = 16):
     """Refined lens lattice (in block px of ``s``) and its lens-locked features.
 
     Per neighbour direction ``v`` three features give the harmonics of the
@@ -128,7 +129,7 @@ def _refine(s: np.ndarray, A: np.ndarray, grid: str, cuts, b_cut: int, b: int):
     for j, v in enumerate(_directions(A, grid)):
         u = v / np.linalg.norm(v)
         g0, n = _parallel(B, v)
-        nmax = int(np.clip(0.42 / np.linalg.norm(g0), 1, 16))
+        nmax = int(np.clip(0.42 / np.linalg.norm(g0), 1, nmax_cap))
         if cuts is None:
             feats, line = [ell0], (None, None, n, nmax)
         else:
@@ -190,12 +191,15 @@ def _regularise(B: np.ndarray, found, grid: str, info) -> np.ndarray:
     return _recip(_lattice(p, k * p, rot, grid))
 
 
-def _refined(src: np.ndarray, cand: dict, lens: bool = True):
+def _refined(src: np.ndarray, cand: dict, lens: bool = True, coarse: bool = False):
     """Stage 4 for a candidate (:func:`_candidate`): the refined lens lattice.
 
     Runs in the candidate's window on at most ``_PIXELS`` pixels
     (block-averaged above); ``lens`` False for a white image (no cut
-    maps, the candidate's lattice is the lens grid).  Returns (A, B, boundary
+    maps, the candidate's lattice is the lens grid).  ``coarse``: on at most
+    :data:`_PIXELS_COARSE` pixels and the first :data:`_COARSE_HARMONICS`
+    harmonics, where the lattice fit over the whole image follows and makes
+    the lattice exact (:func:`holo2d.calibrate.pipeline._exact`).  Returns (A, B, boundary
     lines, windowed log intensity, per-direction info, block size, the
     block-averaged window, its origin (x, y) px).  Raises InputError when
     some direction shows no lens harmonic, or all of them fewer than four.
@@ -205,12 +209,14 @@ def _refined(src: np.ndarray, cand: dict, lens: bool = True):
     A1, cuts = (cand["A1"], cand["cuts"]) if lens else (As, None)
     Y0, Y1, X0, X1 = y0 * b, y1 * b, x0 * b, x1 * b
     short1 = min(np.linalg.norm(A1[:, 0]), np.linalg.norm(A1[:, 1])) * b
-    bp = max(1, min(int(math.ceil(math.sqrt((Y1 - Y0) * (X1 - X0) / _PIXELS))), int(short1 / 8)))
+    budget = _PIXELS_COARSE if coarse else _PIXELS
+    bp = max(1, min(int(math.ceil(math.sqrt((Y1 - Y0) * (X1 - X0) / budget))), int(short1 / 8)))
     area = (Y1 - Y0) * (X1 - X0)
-    if area > 4 * _PIXELS and bp < b <= max(1, int(short1 / 8)) and b <= 2 * bp:
+    if area > 4 * budget and bp < b <= max(1, int(short1 / 8)) and b <= 2 * bp:
         bp = b     # a huge image: the block-averaged one is nearly as fine, reuse it
     sp = s[y0:y1, x0:x1] if bp == b else _block_gray(src[Y0:Y1, X0:X1], bp)
-    A2, B2, lines, ell_w, rinfo = _refine(sp, A1 * b / bp, grid, cuts, b, bp)
+    A2, B2, lines, ell_w, rinfo = _refine(sp, A1 * b / bp, grid, cuts, b, bp,
+                                          _COARSE_HARMONICS if coarse else 16)
     harmonics = [x["harmonics"] for x in rinfo]
     if min(harmonics) < 1 or sum(harmonics) < 4:
         px_d = _camera_params(As * b, grid)[0]

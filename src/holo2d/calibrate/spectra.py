@@ -135,7 +135,7 @@ def _dtft(Fw: np.ndarray, grids):
     gxs = np.concatenate([np.asarray(gx, float) for gx, _ in grids])
     ph = 2 * np.pi * np.outer(np.arange(w) + 0.5, gxs)
     K = len(gxs)
-    ex = np.empty((w, 2 * K), np.float32, order="F")
+    ex = np.empty((w, 2 * K), np.float32)
     ex[:, :K] = np.cos(ph)
     ex[:, K:] = -np.sin(ph)
     m = Fw @ ex
