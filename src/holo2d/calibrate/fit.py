@@ -32,6 +32,7 @@ import math
 
 import numpy as np
 
+from holo2d.calibrate._gray import _block_gray
 from holo2d.calibrate.lattice import _directions, _lattice, _parallel, _recip
 
 #: samples per pitch of the lattice fit (at least): the edges of a coarser gray image alias
@@ -108,24 +109,6 @@ def _tiles_along(n: int, pitch: float, most: int = _TILES_MAX):
     return [(int(a), int(a) + side) for a in starts]
 
 
-def _gray(a: np.ndarray) -> np.ndarray:
-    """The gray tile (float32)."""
-    if a.ndim == 2:
-        return a.astype(np.float32)
-    g = a[..., 0].astype(np.float32)
-    for c in range(1, a.shape[2]):
-        g += a[..., c]
-    return g * np.float32(1.0 / a.shape[2])
-
-
-def _blocks(g: np.ndarray, b: int) -> np.ndarray:
-    """``g`` block-averaged by ``b`` (the incomplete blocks at the far edges dropped)."""
-    if b == 1:
-        return g
-    hh, ww = g.shape[0] // b, g.shape[1] // b
-    return g[:hh * b, :ww * b].reshape(hh, b, ww, b).mean(axis=(1, 3), dtype=np.float32)
-
-
 def _features(g: np.ndarray, dirs):
     """The intensity and the edges across each direction of a gray tile, relative to its mean.
 
@@ -182,9 +165,7 @@ def tile_spectra(image: np.ndarray, A: np.ndarray, grid: str, most: int = _TILES
         wy = np.sin(np.pi * (np.arange(n) + 0.5) / n) ** 2
         Ey = np.exp(-2j * np.pi * np.outer(ys, G[:, 1])) * wy[:, None]      # (n, S)
         for (x0, x1), Ex in zip(tx, Exs):
-            g = _gray(image[y0:y0 + n * b, x0 * b:x1 * b])
-            if b > 1:
-                g = _blocks(g, b)
+            g = _block_gray(image[y0:y0 + n * b, x0 * b:x1 * b], b)
             z = np.empty(S, complex)
             for k, f in enumerate(_features(g, dirs)):
                 sel = np.flatnonzero(feat == k)
