@@ -1,27 +1,61 @@
 """Speed and accuracy of the automatic calibration.
 
 Run:  python benchmarks/bench_calibrate.py [--repeat N] [--sweep N] [--seed S] [--apertures]
-      [--circular N] [--dapbe] [--real] [--no-speed] [--stages]
+      [--circular N] [--dapbe] [--real] [--no-speed] [--stages [--stage-raws NAMES]]
+      [--commands CASES [--baseline-src DIR]]
 
 * ``--stages``: three raws of :mod:`holo2d.synth` (the ``three_planes``
-  scene): 1296 x 864 and 6000 x 3996 hexagonal, pitch 32, circular
-  micro-images (radius 0.92 of half the pitch, vignetting 0.2, noise
-  0.01); 7200 x 5400 square, pitch 75 (vignetting 0.2, noise 0.01).  For
-  each: ``calibrate`` from the raw alone, with pitch, grid and rotation
-  given (the offset one fit of the tiles' phases; the inversion still
-  detected), and with the whole geometry given (inversion too); per run the stage times of ``diagnostics["seconds"]`` and
+  scene, one sample per pixel, cached in the temp folder): 1296 x 864 and
+  6000 x 3996 hexagonal, pitch 32, circular micro-images (radius 0.92 of
+  half the pitch, vignetting 0.2, noise 0.01); 7200 x 5400 square, pitch 75
+  (vignetting 0.2, noise 0.01).  For each: ``calibrate`` from the raw alone,
+  with pitch, grid and rotation given (the offset one fit of the tiles'
+  phases; the inversion still detected), and with the whole geometry given
+  (inversion too); per run the stage times of ``diagnostics["seconds"]`` and
   the largest distance, corner to corner, of a detected micro-image centre
-  from the true one.  Measured on the shared 2-core machine (load 4-10, so
-  the times are loose; each row is one run after the raw was decoded):
+  from the true one.  Measured on the shared 2-core machine, load 3-5, with
+  ``OPENBLAS_NUM_THREADS=1`` (as the command line runs), each version
+  (``before``: 804e1a6; ``after``: this one) in its own process, alternating,
+  two rounds (both given):
 
-  | raw | from the raw alone | pitch, grid, rotation given | whole geometry given |
-  |---|---|---|---|
-  | 1296 x 864 hex | 1.46 s (lattice 0.58, refine 0.84), 0.044 px | 0.33-0.47 s (offset fit 0.20-0.29, inversion 0.09-0.14), 0.031 px | 0.03-0.07 s |
-  | 6000 x 3996 hex | 4.21 s (lattice 2.14, refine 1.98), 0.138 px | 0.34-0.56 s (offset fit 0.21-0.40), 0.141 px | 0.03-0.06 s |
-  | 7200 x 5400 square | 1.40 s (lattice 0.51, refine 0.36, inversion and crop 0.34, aperture 0.19), 0.905 px | 0.74-1.17 s (offset fit 0.12-0.39, inversion 0.55-0.65), 0.289 px | 0.05-0.09 s |
+  | raw | version | from the raw alone | worst centre | pitch, grid, rotation given | worst centre |
+  |---|---|---|---|---|---|
+  | 1296 x 864 hex | before | 2.11, 1.56 s (lattice 1.20, 0.97; refine 0.84, 0.52) | 0.044 px | 0.143, 0.127 s (offset 0.08) | 0.031 px |
+  | 1296 x 864 hex | after | 1.31, 1.41 s (lattice 0.70, 0.67; refine 0.53, 0.63; fit 0.02-0.03) | 0.058 px | 0.076, 0.123 s (offset 0.021, 0.033) | 0.057 px |
+  | 6000 x 3996 hex | before | 4.21, 3.28 s (lattice 2.90, 2.08; refine 1.26, 1.16) | 0.138 px | 0.095, 0.113 s (offset 0.055, 0.067) | 0.141 px |
+  | 6000 x 3996 hex | after | 1.97, 3.05 s (lattice 1.54, 2.58; refine 0.25, 0.27; fit 0.13, 0.14) | 0.064 px | 0.092, 0.132 s (offset 0.044, 0.068) | 0.036 px |
+  | 7200 x 5400 square | before | 1.67, 1.22 s (lattice 1.09, 0.80; inversion 0.16, 0.17) | 0.905 px (confidence 0.83) | 0.260, 0.280 s (offset 0.11, 0.10) | 0.289 px |
+  | 7200 x 5400 square | after | 1.48, 1.73 s (lattice 0.77, 0.96; fit 0.18, 0.21; inversion 0.32, 0.34) | 0.445 px (confidence 0.83) | 0.264, 0.304 s (offset 0.075, 0.091) | 0.381 px |
 
-  Before the given-lattice path the middle column ran the whole detection
-  (the times of the first column).  From the raw alone nothing changed.
+  With the whole geometry given: 0.014-0.057 s for both.  The 7200 x 5400 rows
+  are a later pair of rounds (load 1-3), after the fit's tiles were read through
+  the shared block-averaged gray image.  Why the
+  7200 x 5400 raw stays 0.4 px off (its whole-pixel pitch and one sample per
+  pixel put every boundary on the same pixel edge): docs/calibration.md, The
+  lattice fit.
+
+* ``--commands small,big,square75``: whole commands in fresh processes on the
+  raws of ``benchmarks/bench_commands.py`` (``holo2d synth``: hexagonal
+  circular micro-images of pitch 32, 1296 x 864 and 6000 x 3996; square pitch
+  75, 7240 x 5433): a process that only imports the command line and decodes
+  the raw, ``holo2d calibrate RAW --json``, ``holo2d extract`` with the camera
+  file and from the raw alone; alternating with ``--baseline-src`` (804e1a6's
+  ``src``); medians of 3 (small) and 2 (big, square75) runs, load 3-5:
+
+  | case | version | decode only | calibrate minus decode | extract, raw alone minus camera file | calibrate peak GiB |
+  |---|---|---|---|---|---|
+  | small | before | 0.96 s | 3.13 s | 3.15 s | 0.22 |
+  | small | after | 0.73 s | 3.09 s | 1.87 s | 0.18 |
+  | big | before | 1.42 s | 4.39 s | 3.97 s | 0.64 |
+  | big | after | 1.27 s | 3.57 s | 4.58 s | 0.62 |
+  | square75 | before | 1.51 s | 3.53 s | 4.33 s | 0.82 |
+  | square75 | after | 1.35 s | 2.98 s | 4.34 s | 0.63 |
+
+  The differences of medians of two or three runs on a loaded machine are
+  loose (a calibrate of the small raw alone, run twice by hand a minute
+  later: 1.9 and 2.3 s whole).  Worst centre on these raws (their
+  ``camera.toml``), in one process: small 0.051 -> 0.072 px, big 0.081 ->
+  0.064 px, square75 0.116 -> 0.096 px (confidence 0.82 both).
 
 * Speed: a 7240 x 5433 RGB raw (pitch 74.7, square, inverted, rotation
   0.4 degrees, vignetting 0.2, noise 0.01, the ``three_planes`` scene of
@@ -245,8 +279,8 @@ def commands(repeat: int, baseline_src: Path | None, cases: str) -> None:
     print(f"load average before: {os.getloadavg()[0]:.2f}; {os.cpu_count()} CPUs")
     print("| case | version | decode only s | calibrate --json s | calibrate minus decode s | "
           "extract, camera file s | extract, raw alone s | raw alone minus camera file s | "
-          "calibrate peak GiB |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "calibrate peak GiB | decode peak GiB |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for case in cases.split(","):
         d = scene(data, case)
         raw = str(d / "raw.png")
@@ -270,7 +304,8 @@ def commands(repeat: int, baseline_src: Path | None, cases: str) -> None:
             w = {k: median(r[k], "wall") for k in cmds}
             print(f"| {case} | {v} | {w['decode']:.2f} | {w['calibrate']:.2f} | "
                   f"{w['calibrate'] - w['decode']:.2f} | {w['camera']:.2f} | {w['alone']:.2f} | "
-                  f"{w['alone'] - w['camera']:.2f} | {median(r['calibrate'], 'rss'):.2f} |", flush=True)
+                  f"{w['alone'] - w['camera']:.2f} | {median(r['calibrate'], 'rss'):.2f} | "
+                  f"{median(r['decode'], 'rss'):.2f} |", flush=True)
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 

@@ -53,7 +53,10 @@ def _neighbour_shift(a: np.ndarray, cam: Camera, max_pairs: int = 300):
     kk, ll = np.meshgrid(np.arange(k0, k0 + K, stride), np.arange(l0, l0 + L, stride))
     base = np.column_stack(cam.centre(kk.ravel(), ll.ravel()))
     win = np.outer(np.hanning(m + 2)[1:-1], np.hanning(m + 2)[1:-1]).astype(np.float32)
-    yy, xx = np.mgrid[-m:m, -m:m]
+    # zero-padded to a fast length of at least 2 m: no lag within the search wraps around
+    N = nm.next_fast_len(2 * m)
+    c = N // 2
+    yy, xx = np.mgrid[-c:N - c, -c:N - c]
     out = []
     for vec in _directions(A, cam.grid)[:2]:
         both = _fits(a, base, m) & _fits(a, base + vec, m)
@@ -69,13 +72,13 @@ def _neighbour_shift(a: np.ndarray, cam: Camera, max_pairs: int = 300):
         n0 = (n0 - n0.mean(axis=(1, 2), keepdims=True)) * win
         n1 = (n1 - n1.mean(axis=(1, 2), keepdims=True)) * win
         e = np.sqrt((n0 ** 2).sum(axis=(1, 2)) * (n1 ** 2).sum(axis=(1, 2))) + 1e-12
-        f0 = nm.rfft2(n0, s=(2 * m, 2 * m))
-        f1 = nm.rfft2(n1, s=(2 * m, 2 * m))
+        f0 = nm.rfft2(n0, s=(N, N))
+        f1 = nm.rfft2(n1, s=(N, N))
         cross = (np.conj(f0) * f1 / e[:, None, None]).mean(axis=0)
-        cc = np.fft.fftshift(nm.irfft2(cross, s=(2 * m, 2 * m)))
+        cc = np.fft.fftshift(nm.irfft2(cross, s=(N, N)))
         cc[np.hypot(yy, xx) > 0.45 * m] = -np.inf
         iy, ix = np.unravel_index(np.argmax(cc), cc.shape)
         dy, dx = _subpixel(cc, iy, ix)
-        shift = np.array([ix + dx - m, iy + dy - m], float)
+        shift = np.array([ix + dx - c, iy + dy - c], float)
         out.append((float(shift @ (vec / np.linalg.norm(vec))), float(cc[iy, ix])))
     return out
