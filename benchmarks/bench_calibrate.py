@@ -40,22 +40,21 @@ Run:  python benchmarks/bench_calibrate.py [--repeat N] [--sweep N] [--seed S] [
   75, 7240 x 5433): a process that only imports the command line and decodes
   the raw, ``holo2d calibrate RAW --json``, ``holo2d extract`` with the camera
   file and from the raw alone; alternating with ``--baseline-src`` (804e1a6's
-  ``src``); medians of 3 (small) and 2 (big, square75) runs, load 3-5:
+  ``src``); medians of 3 (small) and 2 (big, square75) runs, load 1-3:
 
-  | case | version | decode only | calibrate minus decode | extract, raw alone minus camera file | calibrate peak GiB |
-  |---|---|---|---|---|---|
-  | small | before | 0.96 s | 3.13 s | 3.15 s | 0.22 |
-  | small | after | 0.73 s | 3.09 s | 1.87 s | 0.18 |
-  | big | before | 1.42 s | 4.39 s | 3.97 s | 0.64 |
-  | big | after | 1.27 s | 3.57 s | 4.58 s | 0.62 |
-  | square75 | before | 1.51 s | 3.53 s | 4.33 s | 0.82 |
-  | square75 | after | 1.35 s | 2.98 s | 4.34 s | 0.63 |
+  | case | version | decode only | calibrate minus decode | extract, raw alone minus camera file | calibrate peak GiB | decode peak GiB |
+  |---|---|---|---|---|---|---|
+  | small | before | 0.16 s | 1.23 s | 1.37 s | 0.22 | 0.05 |
+  | small | after | 0.16 s | 0.93 s | 0.96 s | 0.18 | 0.05 |
+  | big | before | 0.91 s | 3.29 s | 1.80 s | 0.64 | 0.41 |
+  | big | after | 0.95 s | 1.86 s | 2.57 s | 0.62 | 0.41 |
+  | square75 | before | 0.94 s | 3.22 s | 3.91 s | 0.82 | 0.58 |
+  | square75 | after | 1.06 s | 2.33 s | 3.56 s | 0.64 | 0.58 |
 
-  The differences of medians of two or three runs on a loaded machine are
-  loose (a calibrate of the small raw alone, run twice by hand a minute
-  later: 1.9 and 2.3 s whole).  Worst centre on these raws (their
-  ``camera.toml``), in one process: small 0.051 -> 0.072 px, big 0.081 ->
-  0.064 px, square75 0.116 -> 0.096 px (confidence 0.82 both).
+  The extract columns of the big raw scatter by seconds from run to run (its
+  render takes 3.8-6.4 s), so their difference is loose.  Worst centre on these
+  raws (their ``camera.toml``), in one process: small 0.051 -> 0.072 px, big
+  0.081 -> 0.064 px, square75 0.116 -> 0.096 px (confidence 0.82 both).
 
 * Speed: a 7240 x 5433 RGB raw (pitch 74.7, square, inverted, rotation
   0.4 degrees, vignetting 0.2, noise 0.01, the ``three_planes`` scene of
