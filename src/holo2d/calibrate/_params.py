@@ -9,6 +9,9 @@ MIN_PITCH = 5.0
 MIN_SIDE = 48
 #: samples per micro-image of the block-averaged image of the coarse stages
 _SAMPLES = 14.0
+#: samples of the block-averaged image whose spectrum refines the dominant lattice (a central
+#: part of larger ones: the whole 6 Mpx one of a 6000 x 3996 raw took 0.77 s)
+_SPECTRUM_PIXELS = 2.0 ** 21
 #: pixel budget of the refinement stage (larger images are block-averaged)
 _PIXELS = 3.0e6
 #: ... and where the lattice fit over the whole image follows (it makes the lattice exact; the

@@ -11,7 +11,7 @@ from holo2d.calibrate import _numeric as nm
 from holo2d.calibrate._params import (
     MIN_PITCH, MIN_SIDE, _ALT_CELLS, _ANGLE_OFF, _ANGLE_STEPS, _COARSE_RATIO, _CUT_CELLS,
     _CUT_ENERGY_MIN, _FAMILY, _FAMILY_COARSE, _HARMONIC_MARGIN, _LAG_RANGE, _LATTICE_PEAKS,
-    _LOG_EPS, _PEAK_MIN, _SUB_PEAK, _PROFILE_SAMPLES, _RIVAL, _SAMPLES, _SCALE_RANGE)
+    _LOG_EPS, _PEAK_MIN, _SUB_PEAK, _PROFILE_SAMPLES, _RIVAL, _SAMPLES, _SCALE_RANGE, _SPECTRUM_PIXELS)
 from holo2d.calibrate.lattice import (
     _coarser,
     _camera_params, _canonical, _directions, _fit_basis, _parallel, _recip, _regular)
@@ -518,7 +518,13 @@ def _candidate(src: np.ndarray, A_dom: np.ndarray, grid: str, lens: bool = True)
     if not np.isfinite(s).all():
         raise InputError("image contains NaN or infinite values; replace them before calibration")
     ell = _log(s)
-    Ls = _spectrum(ell)
+    # the lattice's direction and period from the spectrum of a central part of at most
+    # _SPECTRUM_PIXELS samples (a few hundred micro-images across: bins of a thousandth of a
+    # cycle per sample; the refinement and the lattice fit make them exact)
+    f = min(1.0, math.sqrt(_SPECTRUM_PIXELS / ell.size))
+    ch, cw = max(MIN_SIDE, int(ell.shape[0] * f)), max(MIN_SIDE, int(ell.shape[1] * f))
+    y0s, x0s = (ell.shape[0] - ch) // 2, (ell.shape[1] - cw) // 2
+    Ls = _spectrum(ell[y0s:y0s + ch, x0s:x0s + cw])
     Bs = _refine_basis(Ls, _recip(A_dom / b), rel=0.06)
     Bs = _regular(Bs, grid, _lattice_angle(Ls, math.degrees(math.atan2(Bs[1, 0], Bs[0, 0])), grid, 0.5 * b / short))
     As = _canonical(_recip(Bs), grid)
