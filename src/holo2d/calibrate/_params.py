@@ -9,8 +9,16 @@ MIN_PITCH = 5.0
 MIN_SIDE = 48
 #: samples per micro-image of the block-averaged image of the coarse stages
 _SAMPLES = 14.0
+#: samples of the block-averaged image whose spectrum refines the dominant lattice (a central
+#: part of larger ones: the whole 6 Mpx one of a 6000 x 3996 raw took 0.77 s)
+_SPECTRUM_PIXELS = 2.0 ** 21
 #: pixel budget of the refinement stage (larger images are block-averaged)
 _PIXELS = 3.0e6
+#: ... and where the lattice fit over the whole image follows (it makes the lattice exact; the
+#: refinement only has to bring it within a small fraction of a cycle over a tile)
+_PIXELS_COARSE = 1.0e6
+#: harmonics per direction the refinement reads where the lattice fit follows
+_COARSE_HARMONICS = 5
 #: micro-images in the window of the cut map (the whole image when it has fewer)
 _CUT_CELLS = 2500
 #: micro-images of the central crop on which other candidate lattices are compared
@@ -82,5 +90,24 @@ _RIVAL_CLOSE = 0.5
 #: lattice; below it a given lattice does not fit the raw (25 tiles of a lattice 2-10 % off:
 #: 0.34-0.37; the right lattice on our synthetic raws: 0.65-0.93)
 _FIT_COHERENT = 0.5
+#: the whole-image lattice fit may move the detected pitch and rotation by this much (relative,
+#: radians) at most: the detection is good to a few 1e-4, a larger step is no refinement of it
+_FIT_MOVE = 3e-3
+#: micro-images across (the shorter side) from which the lattice fit replaces the refined
+#: lattice (below, the mean of the two is taken)
+_FIT_CELLS = 48
+#: the refined and the fitted lattice putting a corner's centre this far apart (px) ...
+_DISAGREE_PX = 0.2
+#: ... make the confidence at most this (below the warning threshold, holo2d.api.UNCERTAIN)
+_DISAGREE_CONFIDENCE = 0.85
+#: ... where a point its phases allow is this near (times the pitch) the detected centre (the
+#: points are half a lattice vector apart: 0.43 of the pitch at the least, on hexagonal grids)
+_FIT_OFFSET = 0.2
 #: relative difference of a given pitch and the detected one that contradicts it
 _CONTRADICTED = 2e-3
+#: below this coherence of the tiles' phases at a given lattice, the pitch is checked by a
+#: detection without it (the right lattice on our synthetic raws: 0.83-0.98; 1 % off: 0.59-0.67,
+#: 5 % off: 0.51-0.57)
+_FIT_CHECK = 0.75
+#: the confidence of a calibration whose given pitch the raw contradicts, at most
+_CONTRADICTED_CONFIDENCE = 0.5

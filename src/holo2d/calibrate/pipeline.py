@@ -10,9 +10,11 @@ import numpy as np
 
 from holo2d.camera import Camera
 from holo2d.errors import InputError
-from holo2d.calibrate._params import (_GAP_DARK, MIN_SIDE, _ALT_ROTATION, _CONTRADICTED, _FIT_COHERENT, _PEAK_MIN,
-                                      _RIVAL_CLOSE)
+from holo2d.calibrate._params import (_GAP_DARK, MIN_SIDE, _ALT_ROTATION, _CONTRADICTED, _PEAK_MIN,
+                                      _RIVAL_CLOSE, _CONTRADICTED_CONFIDENCE, _DISAGREE_CONFIDENCE, _DISAGREE_PX,
+                                      _FIT_CHECK)
 from holo2d.calibrate.aperture import aperture_model
+from holo2d.calibrate.exact import _exact, _fit_confidence, _fit_follows
 from holo2d.calibrate.lattice import _camera_params, _canonical, _directions, _grid_angle, _lattice, _recip
 
 #: the detection stages, imported on first use (a given lattice needs none of them, nor the
@@ -258,8 +260,9 @@ def calibrate(image, white=None, given=None) -> Calibration:
             if "pitch_x" in prior or "rotation" in prior:
                 cand = _held(cand, prior, white is None)
             t_r = time.perf_counter()
+            coarse = _fit_follows(cand, white is None, (h, w))
             try:
-                refined = _refined(src, cand, white is None)
+                refined = _refined(src, cand, white is None, coarse)
             finally:
                 t_refine += time.perf_counter() - t_r
             break
@@ -312,7 +315,7 @@ def calibrate(image, white=None, given=None) -> Calibration:
         moved = dict(cand, **{key: _canonical(up[2] * bp / cand["b"], grid)})
         t_r = time.perf_counter()
         try:
-            again = _refined(src, moved, white is None)
+            again = _refined(src, moved, white is None, _fit_follows(moved, white is None, (h, w)))
         except InputError:
             again = None
         finally:
@@ -350,6 +353,9 @@ def calibrate(image, white=None, given=None) -> Calibration:
         c = c_s * bp + np.array([X0, Y0], float)
     cam = Camera(pitch_x=px_s * bp, pitch_y=py_s * bp, offset_x=float(c[0]), offset_y=float(c[1]),
                  rotation=rot, grid=grid)
+    t_x = time.perf_counter()
+    cam = _exact(src, cam, prior, diag)
+    t_exact = time.perf_counter() - t_x
     k0, l0, _, _ = cam.complete_range((h, w))
     ox, oy = cam.centre(k0, l0)
     cam = cam.replace(offset_x=ox, offset_y=oy)
@@ -385,13 +391,16 @@ def calibrate(image, white=None, given=None) -> Calibration:
     diag["micro_images"] = list(cam.complete_range((raw_shape[0] - up - down, raw_shape[1] - left - right))[2:])
     t4 = time.perf_counter()
     diag["seconds"] = {"lattice": round(t2 - t_start - t_refine, 3), "candidates": len(tried),
-                       "refine": round(t3 - t2 + t_refine - t_ap0, 3), "inversion_crop": round(t4 - t3, 3),
+                       "refine": round(t3 - t2 + t_refine - t_ap0 - t_exact, 3),
+                       "lattice_fit": round(t_exact, 3), "inversion_crop": round(t4 - t3, 3),
                        "aperture": round(t_ap0, 3), "total": round(t4 - t_start, 3)}
     implied = {"pitch_y"} if "pitch_x" in prior else set()      # from the grid
     diag["detected"] = [k for k in ("pitch_x", "pitch_y", "offset_x", "offset_y", "rotation", "grid", "inverted",
                                     "aperture_radius", "vignetting") if k not in prior and k not in implied]
     cam = _lens_type_stage(image, cam, prior, diag, t_start)
     conf = _confidence(diag, shifts)
+    if diag["fit"].get("disagree_px", 0.0) > _DISAGREE_PX:
+        conf = min(conf, _DISAGREE_CONFIDENCE)
     return Calibration(camera=cam, confidence=conf, diagnostics=diag)
 
 
@@ -417,10 +426,11 @@ def _on_the_given_lattice(image, a, src, prior: dict, raw_shape, diag: dict, t_s
     The offset, where it is not given, is measured by :func:`holo2d.calibrate.fit.fit_lattice`
     at the given lattice (the lens structure of tiles spread corner to corner); the inversion
     and the aperture, where not given, as in the full detection.  Where the tiles' phases do
-    not line up (coherence below :data:`_FIT_COHERENT`: the lattice drifts by cycles across
-    the image), the pitch is detected without the given one, and one that differs by more
-    than :data:`_CONTRADICTED` is reported (``diagnostics["contradicted"]``, both values);
-    the given pitch is still used.  The confidence is the agreement of the tiles' phases and
+    line up well (coherence below :data:`_FIT_CHECK`: the lattice drifts by a cycle or more
+    across the image) or drift by more than :data:`_CONTRADICTED` (relative), the pitch is
+    detected without the given one, and one that differs by more than :data:`_CONTRADICTED`
+    is reported (``diagnostics["contradicted"]``, both values; the confidence at most
+    :data:`_CONTRADICTED_CONFIDENCE`); the given pitch is still used.  The confidence is the agreement of the tiles' phases and
     of the known signs at the centre (:func:`_fit_confidence`).
     """
     from holo2d.preprocess import complete_window
@@ -440,7 +450,8 @@ def _on_the_given_lattice(image, a, src, prior: dict, raw_shape, diag: dict, t_s
         diag["offset_from"] = "lattice fit"
         diag["fit"] = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in r.items() if k != "offset"}
         conf = _fit_confidence(r)
-        if r["coherence"] < _FIT_COHERENT:
+        drift = abs(r["measured"][0] / px - 1.0)
+        if r["coherence"] < _FIT_CHECK or drift > _CONTRADICTED:
             # the tiles' phases do not line up: the raw's own pitch, from a detection without it
             rest = {k: v for k, v in prior.items() if k not in ("pitch_x", "pitch_y", "crop", "rotate180")}
             try:
@@ -450,6 +461,7 @@ def _on_the_given_lattice(image, a, src, prior: dict, raw_shape, diag: dict, t_s
             if not abs(mp / px - 1.0) <= _CONTRADICTED:
                 diag["contradicted"] = {"pitch_x": round(px, 4), "measured": round(mp, 4),
                                         "coherence": round(r["coherence"], 3)}
+                conf = min(conf, _CONTRADICTED_CONFIDENCE)
     cam = Camera(pitch_x=px, pitch_y=py, offset_x=float(c[0]), offset_y=float(c[1]), rotation=rot, grid=grid)
     k0, l0, _, _ = cam.complete_range((h, w))
     ox, oy = cam.centre(k0, l0)
@@ -486,15 +498,6 @@ def _on_the_given_lattice(image, a, src, prior: dict, raw_shape, diag: dict, t_s
     diag["implied"] = sorted(implied)
     cam = _lens_type_stage(image, cam, prior, diag, t_start)
     return Calibration(camera=cam, confidence=float(conf), diagnostics=diag)
-
-
-def _fit_confidence(fit: dict) -> float:
-    """The confidence of an offset fit: how alike the tiles' phases are and how well the known
-    signs fit the centre (0 at a coherence of :data:`_FIT_COHERENT` - 0.1, 1 from 0.1 above it;
-    1 from a sign margin of 0.5)."""
-    coh = float(np.clip((fit["coherence"] - _FIT_COHERENT + 0.1) / 0.2, 0.0, 1.0))
-    sign = float(np.clip(fit["sign_margin"] / 0.5, 0.0, 1.0))
-    return coh * sign
 
 
 def _of_grid(families, grid: str):
