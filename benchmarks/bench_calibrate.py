@@ -102,6 +102,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _calibrate_cases import (circular_cases, dapbe_psnr, errors, on_true_origin, random_cases,  # noqa: E402
                               render)
 
+from holo2d.calibrate.exact import centre_error
 from holo2d.calibrate import calibrate  # noqa: E402
 from holo2d.camera import Camera  # noqa: E402
 
@@ -218,18 +219,6 @@ STAGE_RAWS = {
 }
 
 
-def worst_centre(found: Camera, true: Camera, shape) -> float:
-    """Largest distance (px), over the true micro-image centres, to ``found``'s nearest centre."""
-    import math
-    f = found.replace(crop=(0, 0, 0, 0), offset_x=found.offset_x + found.crop[2],
-                      offset_y=found.offset_y + found.crop[0])
-    tc = true.centres(shape).reshape(-1, 2)
-    t = math.radians(f.rotation)
-    R = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
-    A = R @ np.array([[f.pitch_x, f.pitch_x / 2 if f.grid == "hex" else 0.0], [0.0, f.pitch_y]])
-    d = tc - np.array([f.offset_x, f.offset_y])
-    n = np.round(np.linalg.solve(A, d.T)).T
-    return float(np.max(np.hypot(*(d - (A @ n.T).T).T)))
 
 
 def stage_raw(name: str) -> np.ndarray:
@@ -255,7 +244,7 @@ def stages(names=None) -> None:
             t = time.perf_counter()
             cal = calibrate(raw, given=given)
             dt = time.perf_counter() - t
-            print(f"{name:22s} {label:15s} {dt:6.3f} s  worst centre {worst_centre(cal.camera, cam, shape):.3f} px  "
+            print(f"{name:22s} {label:15s} {dt:6.3f} s  worst centre {centre_error(cal.camera, cam, shape):.3f} px  "
                   f"confidence {cal.confidence:.2f}  stages {cal.diagnostics['seconds']}", flush=True)
         del raw
 

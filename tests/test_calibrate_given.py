@@ -4,11 +4,10 @@ lattice is one fit over the whole image; a contradicted pitch is warned about an
 The scene: a square grid of pitch 33 with 30 x 22 micro-images centred at 16.5 + 33 k, on a
 slanted surface (the patch size, hence the content repeat, changes across the image), so that
 an offset read on content correlation moves while the lens boundaries do not."""
-import math
 
-import numpy as np
 import pytest
 
+from holo2d.calibrate.exact import centre_error
 from holo2d.calibrate import calibrate
 from holo2d.calibrate.fit import fit_lattice
 from holo2d.camera import Camera
@@ -17,18 +16,6 @@ from holo2d.synth import synthesize
 PITCH, COLS, ROWS = 33.0, 30, 22
 
 
-def _worst_centre(found: Camera, true: Camera, shape) -> float:
-    """Largest distance, over the true micro-image centres corner to corner, to the nearest
-    centre of ``found``'s lattice (px)."""
-    f = found.replace(crop=(0, 0, 0, 0), offset_x=found.offset_x + found.crop[2],
-                      offset_y=found.offset_y + found.crop[0])
-    tc = true.centres(shape).reshape(-1, 2)
-    t = math.radians(f.rotation)
-    R = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
-    A = R @ np.array([[f.pitch_x, f.pitch_x / 2 if f.grid == "hex" else 0.0], [0.0, f.pitch_y]])
-    d = tc - np.array([f.offset_x, f.offset_y])
-    n = np.round(np.linalg.solve(A, d.T)).T
-    return float(np.max(np.hypot(*(d - (A @ n.T).T).T)))
 
 
 @pytest.fixture(scope="module", params=[False, True], ids=["upright", "inverted"])
@@ -44,7 +31,7 @@ def test_a_given_pitch_keeps_every_centre_and_every_column(slant):
     cal = calibrate(raw, given={"pitch": PITCH})
     cam = cal.camera
     assert cam.pitch_x == cam.pitch_y == PITCH
-    assert _worst_centre(cam, true, raw.shape[:2]) <= 0.15
+    assert centre_error(cam, true, raw.shape[:2]) <= 0.15
     assert cal.diagnostics["micro_images"] == [COLS, ROWS]
     assert cam.inverted == true.inverted
 
@@ -52,7 +39,7 @@ def test_a_given_pitch_keeps_every_centre_and_every_column(slant):
 def test_from_the_raw_alone_every_centre_and_every_column(slant):
     raw, true = slant
     cal = calibrate(raw)
-    assert _worst_centre(cal.camera, true, raw.shape[:2]) <= 0.15
+    assert centre_error(cal.camera, true, raw.shape[:2]) <= 0.15
     assert cal.diagnostics["micro_images"] == [COLS, ROWS]
 
 
@@ -64,7 +51,7 @@ def test_a_given_lattice_is_not_re_detected_and_the_offset_is_one_fit(slant):
     assert (cam.pitch_x, cam.pitch_y, cam.rotation, cam.grid) == (PITCH, PITCH, 0.0, "square")
     assert d["offset_from"] == "lattice fit" and "dominant" not in d and "refine" not in d
     assert d["detected"] == ["offset_x", "offset_y", "aperture_radius", "vignetting"]
-    assert _worst_centre(cam, true, raw.shape[:2]) <= 0.25
+    assert centre_error(cam, true, raw.shape[:2]) <= 0.25
     assert d["micro_images"] == [COLS, ROWS]
     assert cal.confidence >= 0.9 and "contradicted" not in d
 
@@ -75,7 +62,7 @@ def test_the_whole_geometry_given_detects_nothing_of_it(slant):
              "inverted": true.inverted}
     cal = calibrate(raw, given=given)
     assert cal.diagnostics["offset_from"] == "given"
-    assert _worst_centre(cal.camera, true, raw.shape[:2]) < 1e-9
+    assert centre_error(cal.camera, true, raw.shape[:2]) < 1e-9
 
 
 def test_a_contradicted_pitch_is_reported_and_still_used(slant):
@@ -98,7 +85,7 @@ def test_fit_lattice_finds_the_centre_on_circular_hexagonal_micro_images():
     got = true.replace(offset_x=r["offset"][0], offset_y=r["offset"][1])
     # a wrong symmetry point (half-lattice, vertex) is 8 px or more off; on 20 x 17 micro-images
     # the fit's offset is good to about 0.3 px (0.03 px on 40 x 31 of them)
-    assert _worst_centre(got, true, s.raw.shape[:2]) <= 0.35
+    assert centre_error(got, true, s.raw.shape[:2]) <= 0.35
     assert r["coherence"] > 0.5 and r["sign_margin"] > 0.5
 
 

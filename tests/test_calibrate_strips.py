@@ -3,32 +3,18 @@ across the image and jumps at the strip borders, :func:`_calibrate_cases.strip_s
 grid of pitch 33, 30 x 22 micro-images centred at 16.5 + 33 k.  The centres come from the lens
 boundaries, not from content correlation, so they do not move with the depth; no column or
 row of micro-images is lost to the crop."""
-import math
 
-import numpy as np
 import pytest
 
+from holo2d.calibrate.exact import centre_error
 from holo2d.api import UNCERTAIN
 from holo2d.calibrate import calibrate
-from holo2d.camera import Camera
 
 from _calibrate_cases import strip_slant
 
 COLS, ROWS = 30, 22
 
 
-def _worst_centre(found: Camera, true: Camera, shape) -> float:
-    """Largest distance, over the true micro-image centres corner to corner, to the nearest
-    centre of ``found``'s lattice (px)."""
-    f = found.replace(crop=(0, 0, 0, 0), offset_x=found.offset_x + found.crop[2],
-                      offset_y=found.offset_y + found.crop[0])
-    tc = true.centres(shape).reshape(-1, 2)
-    t = math.radians(f.rotation)
-    R = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
-    A = R @ np.array([[f.pitch_x, f.pitch_x / 2 if f.grid == "hex" else 0.0], [0.0, f.pitch_y]])
-    d = tc - np.array([f.offset_x, f.offset_y])
-    n = np.round(np.linalg.solve(A, d.T)).T
-    return float(np.max(np.hypot(*(d - (A @ n.T).T).T)))
 
 
 @pytest.fixture(scope="module", params=[False, True], ids=["upright", "inverted"])
@@ -39,7 +25,7 @@ def strips(request):
 def test_strips_given_pitch(strips):
     raw, true = strips
     cal = calibrate(raw, given={"pitch": 33.0})
-    assert _worst_centre(cal.camera, true, raw.shape[:2]) <= 0.1
+    assert centre_error(cal.camera, true, raw.shape[:2]) <= 0.1
     assert cal.diagnostics["micro_images"] == [COLS, ROWS]
     assert cal.camera.inverted == true.inverted
 
@@ -48,7 +34,7 @@ def test_strips_given_lattice_offset_is_one_fit(strips):
     raw, true = strips
     cal = calibrate(raw, given={"pitch": 33.0, "grid": "square", "rotation": 0.0})
     assert cal.diagnostics["offset_from"] == "lattice fit"
-    assert _worst_centre(cal.camera, true, raw.shape[:2]) <= 0.1
+    assert centre_error(cal.camera, true, raw.shape[:2]) <= 0.1
     assert cal.diagnostics["micro_images"] == [COLS, ROWS]
     assert cal.confidence >= UNCERTAIN
 
@@ -56,7 +42,7 @@ def test_strips_given_lattice_offset_is_one_fit(strips):
 def test_strips_from_the_raw_alone(strips):
     raw, true = strips
     cal = calibrate(raw)
-    worst = _worst_centre(cal.camera, true, raw.shape[:2])
+    worst = centre_error(cal.camera, true, raw.shape[:2])
     assert cal.diagnostics["micro_images"] == [COLS, ROWS]
     # within 0.1 px, or the result says it is uncertain
     assert worst <= 0.1 or cal.confidence < UNCERTAIN, (worst, cal.confidence)

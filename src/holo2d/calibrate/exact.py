@@ -130,3 +130,27 @@ def _fit_confidence(fit: dict) -> float:
     coh = float(np.clip((fit["coherence"] - _FIT_COHERENT + 0.1) / 0.2, 0.0, 1.0))
     sign = float(np.clip(fit["sign_margin"] / 0.5, 0.0, 1.0))
     return coh * sign
+
+
+def centre_error(found: Camera, true: Camera, shape) -> float:
+    """The largest distance (px), over ``true``'s micro-image centres from corner to corner, to
+    the nearest centre of ``found``'s lattice: how far a calibration puts any micro-image.
+
+    Both cameras may carry a crop; ``found``'s is folded into its offset, so that the two are
+    compared on the raw of ``shape`` (that of ``true``'s pre-processed image).
+
+    Examples
+    --------
+    >>> true = Camera(pitch_x=30, offset_x=15, offset_y=15)
+    >>> round(centre_error(true.replace(offset_x=15.2), true, (300, 300)), 3)
+    0.2
+    """
+    f = found.replace(crop=(0, 0, 0, 0), offset_x=found.offset_x + found.crop[2],
+                      offset_y=found.offset_y + found.crop[0])
+    tc = true.centres(shape).reshape(-1, 2)
+    t = math.radians(f.rotation)
+    R = np.array([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
+    A = R @ np.array([[f.pitch_x, f.pitch_x / 2 if f.grid == "hex" else 0.0], [0.0, f.pitch_y]])
+    d = tc - np.array([f.offset_x, f.offset_y])
+    n = np.round(np.linalg.solve(A, d.T)).T
+    return float(np.max(np.hypot(*(d - (A @ n.T).T).T)))
