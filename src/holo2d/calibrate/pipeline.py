@@ -374,21 +374,8 @@ def calibrate(image, white=None, given=None) -> Calibration:
     content = max(px_d, py_d) if grid == "square" else px_d
     diag["content_repeat_vs_pitch"] = round(content / cam.pitch_x, 4)
 
-    # ---- the lens aperture: radius and vignetting profile (the white image where given)
-    if "aperture_radius" in prior:
-        cam = cam.replace(aperture_radius=prior["aperture_radius"], vignetting=tuple(prior.get("vignetting", ())))
-        diag["aperture"] = {"from": "given"}
-    else:
-        radius, profile, ainfo = aperture
-        cam = cam.replace(aperture_radius=radius, vignetting=profile)
-        diag["aperture"] = ainfo
-
-    # ---- 7. crop window of complete micro-images
-    from holo2d.preprocess import complete_window
-    cam = cam.replace(crop=tuple(prior.get("crop", (0, 0, 0, 0))), rotate180=bool(prior.get("rotate180", False)))
-    cam = complete_window(cam, raw_shape)
-    up, down, left, right = cam.crop
-    diag["micro_images"] = list(cam.complete_range((raw_shape[0] - up - down, raw_shape[1] - left - right))[2:])
+    # ---- the lens aperture (the white image where given); 7. crop window of complete micro-images
+    cam = _aperture_and_window(cam, prior, raw_shape, diag, lambda: aperture)
     t4 = time.perf_counter()
     diag["seconds"] = {"lattice": round(t2 - t_start - t_refine, 3), "candidates": len(tried),
                        "refine": round(t3 - t2 + t_refine - t_ap0 - t_exact, 3),
@@ -402,6 +389,24 @@ def calibrate(image, white=None, given=None) -> Calibration:
     if diag["fit"].get("disagree_px", 0.0) > _DISAGREE_PX:
         conf = min(conf, _DISAGREE_CONFIDENCE)
     return Calibration(camera=cam, confidence=conf, diagnostics=diag)
+
+
+def _aperture_and_window(cam: Camera, prior: dict, raw_shape, diag: dict, measure) -> Camera:
+    """The lens aperture, given or ``measure()`` (radius, vignetting profile, diagnostics), and
+    the crop window of the complete micro-images (thesis Eq. 7) on the raw of ``raw_shape``."""
+    from holo2d.preprocess import complete_window
+    if "aperture_radius" in prior:
+        cam = cam.replace(aperture_radius=prior["aperture_radius"], vignetting=tuple(prior.get("vignetting", ())))
+        diag["aperture"] = {"from": "given"}
+    else:
+        radius, profile, ainfo = measure()
+        cam = cam.replace(aperture_radius=radius, vignetting=profile)
+        diag["aperture"] = ainfo
+    cam = cam.replace(crop=tuple(prior.get("crop", (0, 0, 0, 0))), rotate180=bool(prior.get("rotate180", False)))
+    cam = complete_window(cam, raw_shape)
+    up, down, left, right = cam.crop
+    diag["micro_images"] = list(cam.complete_range((raw_shape[0] - up - down, raw_shape[1] - left - right))[2:])
+    return cam
 
 
 def _lens_type_stage(image, cam: Camera, prior: dict, diag: dict, t_start: float) -> Camera:
@@ -433,7 +438,6 @@ def _on_the_given_lattice(image, a, src, prior: dict, raw_shape, diag: dict, t_s
     :data:`_CONTRADICTED_CONFIDENCE`); the given pitch is still used.  The confidence is the agreement of the tiles' phases and
     of the known signs at the centre (:func:`_fit_confidence`).
     """
-    from holo2d.preprocess import complete_window
     grid = prior["grid"]
     px, py = _given_pitches(prior, grid)
     rot = float(prior["rotation"])
@@ -478,17 +482,8 @@ def _on_the_given_lattice(image, a, src, prior: dict, raw_shape, diag: dict, t_s
         diag["disparity"] = {"M": round(abs(m_est), 3),
                              "per_direction": [[round(x, 3), round(y, 3)] for x, y in shifts]}
     t2 = time.perf_counter()
-    if "aperture_radius" in prior:
-        cam = cam.replace(aperture_radius=prior["aperture_radius"], vignetting=tuple(prior.get("vignetting", ())))
-        diag["aperture"] = {"from": "given"}
-    else:
-        radius, profile, ainfo = aperture_model(src, cam)
-        cam = cam.replace(aperture_radius=radius, vignetting=profile)
-        diag["aperture"] = ainfo
-    cam = cam.replace(crop=tuple(prior.get("crop", (0, 0, 0, 0))), rotate180=bool(prior.get("rotate180", False)))
-    cam = complete_window(cam, raw_shape)
-    up, down, left, right = cam.crop
-    diag["micro_images"] = list(cam.complete_range((raw_shape[0] - up - down, raw_shape[1] - left - right))[2:])
+    measured = cam
+    cam = _aperture_and_window(cam, prior, raw_shape, diag, lambda: aperture_model(src, measured))
     t3 = time.perf_counter()
     diag["seconds"] = {"offset": round(t1 - t0, 3), "inversion": round(t2 - t1, 3),
                        "aperture_crop": round(t3 - t2, 3), "total": round(t3 - t_start, 3)}
