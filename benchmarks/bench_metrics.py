@@ -7,7 +7,7 @@ under 0.5 s; the metrics of a 52-image study set (thesis Table 5.8 size,
 hiq with the model learnt by scikit-learn (300 trees, tools/train_hiq.py),
 ``hd_image(0)``, 5 runs alternated with NIQE, load average 6.7 on 2 cores
 (AMD EPYC, shared): hiq median 0.57 s (fastest 0.39 s), NIQE 0.40 s (0.16
-s) in the same runs, 1.44x NIQE's median; the previous model (1500 trees)
+s) in the same runs, 1.44x NIQE's median; the baseline model (1500 hand-fitted trees)
 was 1.41x (0.45 s against 0.32 s at load 1.0).  The features are the same
 and the trees take under 1 ms, so unloaded hiq stays at about 0.45 s.
 

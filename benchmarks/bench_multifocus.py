@@ -16,7 +16,7 @@ are the same scene whatever the seed, so they run once (the first seed).
 Columns, PSNR dB / SSIM against the all-in-focus ground truth:
 
 * ``ignore``: the default method (RPBe) with the lens types ignored
-  (``lens_types=False``), i.e. holo2d before it knew them;
+  (``lens_types=False``): every micro-image blended as if it were sharp;
 * ``types``: the default method as it runs on a multi-focus camera;
 * ``ceiling``: the same scene rendered through one ideal lens type (the
   camera without lens types, no defocus), default method;
